@@ -3,6 +3,10 @@
 θ1 is the first link's angle in the map frame, θ2 the second link's angle relative to the
 first; both are continuous (wrap at ±π). Both links (default 35 units) are checked against the
 map; a link leaving the map is in collision.
+
+Metric: Euclidean distance of the base plus the shortest angular distance of each joint,
+``‖Δ(x, y)‖ + |Δθ1| + |Δθ2|`` — exactly OMPL's compound R² × SO(2) × SO(2) metric, so that the
+OMPL planners optimise the same path length that we report (OMPL cannot call a Python metric).
 """
 
 from __future__ import annotations
@@ -31,6 +35,12 @@ class Arm4D(Scenario):
         low = np.array([0.0, 0.0, -np.pi, -np.pi])
         high = np.array([scene.width, scene.height, np.pi, np.pi], float)
         super().__init__(scene, low, high, continuous=np.array([False, False, True, True]), resolution=resolution)
+
+    def distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | float:
+        """``‖Δ(x, y)‖ + |Δθ1| + |Δθ2|`` with angles the shortest way round; broadcasts."""
+        d = self.difference(a, b)
+        out = np.linalg.norm(d[..., :2], axis=-1) + np.abs(d[..., 2]) + np.abs(d[..., 3])
+        return float(out) if np.ndim(out) == 0 else out
 
     def default_resolution(self) -> float:
         # No point of the arm moves more than one cell (1 unit) between checked configurations.

@@ -3,7 +3,8 @@
 Every planner, expert and model talks to a scenario through this one interface:
 
 - ``dof``, ``bounds`` (low, high arrays), ``continuous`` (which joints wrap at ±π);
-- ``distance(a, b)``: Euclidean over all dimensions, the shortest way round on continuous joints;
+- ``distance(a, b)``: over all dimensions, the shortest way round on continuous joints (Euclidean
+  unless a scenario documents otherwise; it is always the metric OMPL's planners optimise);
 - ``interpolate(a, b, t)``: along that shortest way, result wrapped back into the bounds;
 - ``is_valid(Q)``: a batch ``(N, dof)`` -> ``(N,)`` bool (in bounds and collision-free);
 - ``edge_valid(a, b)``: the straight (geodesic) motion is collision-free, checked at

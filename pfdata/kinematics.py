@@ -167,6 +167,8 @@ def read_rob(path: str | Path) -> RobotModel:
     q_fixed = np.radians(_floats(fields["qdeg"], "qDeg", path)) if "qdeg" in fields else np.zeros(n)
     geom = [None if g == "" else path.parent / g for g in fields.get("geometry", [""] * n)]
     scale = _floats(fields["geomscale"], "geomscale", path) if "geomscale" in fields else np.ones(n)
+    if len(geom) != n or scale.size != n or q_min.size != n or q_max.size != n or q_fixed.size != n:
+        raise PFError(f"{path.name}: per-link fields must have {n} values (one per link)")
     model = RobotModel(
         names=[f"link{i}" for i in range(n)],
         parents=parents,
@@ -242,7 +244,10 @@ def link_meshes(model: RobotModel | None = None) -> list[tuple[np.ndarray, np.nd
     """Per link: ``(vertices in the link frame, metres; faces)`` from the shipped ``.off`` files,
     ``None`` for a link without geometry."""
     model = tx90_model() if model is None else model
-    return [_mesh_cached(str(g), float(s)) if g is not None else None for g, s in zip(model.geometry, model.geom_scale)]
+    return [
+        _mesh_cached(str(g), float(s)) if g is not None else None
+        for g, s in zip(model.geometry, model.geom_scale, strict=True)
+    ]
 
 
 @lru_cache(maxsize=32)

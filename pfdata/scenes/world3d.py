@@ -311,8 +311,7 @@ def world_from_dict(doc: Any, source: str = "scene") -> World3D:
                 if r <= 0 or h <= 0:
                     raise PFError(f"{where}: radius and height must be > 0")
                 out.append(c + [r, h])
-    vals = np.array(boxes + cyls, dtype=np.float64)
-    if vals.size and not np.all(np.isfinite(vals)):
+    if not all(np.all(np.isfinite(v)) for v in boxes + cyls):
         raise PFError(f"{source}: obstacle values must be finite")
     return World3D(np.array(boxes).reshape(-1, 6), np.array(cyls).reshape(-1, 5), params={"source": source})
 

@@ -310,3 +310,29 @@ def test_replay_rejects_bad_files(tmp_path, kind):
         p.write_bytes(b"RRF2")
     with pytest.raises(PFError):
         replay.main(types.SimpleNamespace(file=str(p)))
+
+
+@pytest.mark.parametrize("planner", ["rrtstar", "birrtstar"])
+def test_real_planner_run_recording(tmp_path, planner):
+    """A real pfbench planner run with its trace, logged and read back against its result row."""
+    from pfbench.planners import run_planner
+
+    sc = pfdata.scenario("2d", seed=4)
+    s, g = _pair(sc, 4)
+    res = run_planner(planner, sc, s, g, budget=400, seed=1, trace=True)
+    path = write_run_rrd(tmp_path / f"{planner}.rrd", sc, res, meta={"run_id": "x1"}, start=s, goal=g)
+    assert verify(path).returncode == 0
+    e = read_rrd(path)
+    cls = np.array([c[0] for c in e["/world/samples"]["columns"]["Points2D:class_ids"]])
+    assert len(cls) == e["/world/samples"]["rows"] == res.samples
+    assert (cls == 1).sum() == res.invalid_obstacles and (cls == 2).sum() == res.invalid_connections
+    assert e["/world/tree/nodes"]["rows"] == res.nodes
+    roots = int((res.trace.parents < 0).sum())
+    assert e["/world/tree/edges"]["rows"] == res.nodes - roots
+    assert res.success
+    best = _sorted_by(e["/metrics/best_cost"], "samples", "Scalars:scalars")
+    assert best[-1][0] == pytest.approx(res.final_cost, rel=1e-9)
+    meta = e["/run/meta"]["columns"]
+    assert meta["planner"] == [[planner]] and meta["run_id"] == [["x1"]] and meta["seed"] == [[1]]
+    tree_colors = {tuple(c) for c in e["/world/tree/nodes"]["columns"]["Points2D:colors"]}
+    assert len(tree_colors) == (2 if planner == "birrtstar" else 1)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -50,6 +51,13 @@ class TrainingData:
     fingerprint: str = ""
     source: str = ""
     dataset: Any = field(default=None, repr=False)
+    scenario_fn: Callable[[int], Any] | None = field(default=None, repr=False)
+
+    def scenario(self, scene: int) -> Any:
+        """The scenario over scene id ``scene`` (for sample-quality metrics)."""
+        if self.scenario_fn is None:
+            raise PFError("this training data cannot rebuild its scenes")
+        return self.scenario_fn(int(scene))
 
     def split(self, name: str) -> dict[str, Tensor]:
         if name not in self.splits:
@@ -72,7 +80,9 @@ def from_dataset(ds: Any, splits: tuple[str, ...] = ("train", "val"), source: st
         t = ds.tensors(name)
         tensors[name] = {k: torch.as_tensor(v) for k, v in t.items()}
     info = dict(ds.info)
-    return TrainingData(scenario_meta(sc0), torch.from_numpy(norm), tensors, fingerprint(info), str(source), ds)
+    return TrainingData(
+        scenario_meta(sc0), torch.from_numpy(norm), tensors, fingerprint(info), str(source), ds, ds.scenario
+    )
 
 
 def load_data(source: str, splits: tuple[str, ...] = ("train", "val")) -> TrainingData:

@@ -61,4 +61,11 @@ def straight_line_data(
             for k, v in r.items()
         }
     fp = f"synthetic-{name}-{scenes}-{pairs}-{steps}-{seed}"
-    return TrainingData(meta, torch.from_numpy(np.stack(clouds)), splits, fp, f"synthetic:{name}")
+    return TrainingData(
+        meta,
+        torch.from_numpy(np.stack(clouds)),
+        splits,
+        fp,
+        f"synthetic:{name}",
+        scenario_fn=lambda k: pfdata.scenario(name, seed=seed + k),
+    )

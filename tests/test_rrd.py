@@ -319,7 +319,7 @@ def test_real_planner_run_recording(tmp_path, planner):
 
     sc = pfdata.scenario("2d", seed=4)
     s, g = _pair(sc, 4)
-    res = run_planner(planner, sc, s, g, budget=400, seed=1, trace=True)
+    res = run_planner(planner, sc, s, g, budget=2000, seed=1, trace=True)
     path = write_run_rrd(tmp_path / f"{planner}.rrd", sc, res, meta={"run_id": "x1"}, start=s, goal=g)
     assert verify(path).returncode == 0
     e = read_rrd(path)

@@ -63,7 +63,9 @@ def test_point_edges_exact_traversal_never_misses(blob_map):
     A = rng.uniform(0, 128, size=(3000, 2))
     B = np.clip(A + rng.normal(0, 15, size=A.shape), 0, 127.999)
     fast = np.array([sc.edge_valid(a, b) for a, b in zip(A, B, strict=True)])
-    dense = np.array([_dense_points_free(blob_map.occupancy, _dense_segment(a, b, 0.002)) for a, b in zip(A, B, strict=True)])
+    dense = np.array(
+        [_dense_points_free(blob_map.occupancy, _dense_segment(a, b, 0.002)) for a, b in zip(A, B, strict=True)]
+    )
     # exact traversal flags every edge that the dense reference flags ...
     assert not np.any(fast & ~dense)
     # ... and differs only on corner clips thinner than the reference's step

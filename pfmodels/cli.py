@@ -101,19 +101,41 @@ def cmd_sample(args: argparse.Namespace) -> int:
         raise PFError(f"--condition {args.condition} needs --start")
     if use_g and goal is None:
         raise PFError(f"--condition {args.condition} needs --goal")
+    fig5 = bool(args.fig5 or args.rrd)
+    if fig5 and (start is None or goal is None):
+        raise PFError("--fig5 and --rrd draw every conditioning: give both --start and --goal")
+    if args.rrd:
+        from pfdata.view import check_rrd_path
+
+        check_rrd_path(args.rrd)
     s = model.sampler(scenario, start, goal, condition=args.condition, seed=args.seed)
     Q = s.draw(args.n)
     free = float(np.mean(scenario.is_valid(Q)))
     print(f"{args.n} samples ({args.condition}), {free:.1%} collision-free, {s.nonfinite} non-finite replaced")
+    if fig5:
+        from pfmodels.views import LABELS, draw_fig5, free_fractions
+
+        panels, _ = draw_fig5(model, scenario, start, goal, args.n, seed=args.seed)
+        for p, f in free_fractions(scenario, panels).items():
+            print(f"  {LABELS[p]:<28} {f:6.1%} collision-free")
     if args.out:
         with atomic_path(args.out) as tmp:
             with open(tmp, "wb") as f:
                 np.save(f, Q)
-    if args.png:
+    if args.png and args.fig5:
+        from pfmodels.plot import plot_fig5
+
+        plot_fig5(scenario, panels, start, goal, args.png, title=f"{args.scenario}: {args.n} samples per panel")
+    elif args.png:
         from pfmodels.plot import plot_samples
 
         plot_samples(scenario, Q, start, goal, args.png, title=f"{args.scenario}: Q(q | {args.condition}), n={args.n}")
-    if not args.out and not args.png:
+    if args.rrd:
+        from pfmodels.views import write_fig5_rrd
+
+        meta = {"model": str(args.model), "seed": int(args.seed), "scene": str(args.scene)}
+        write_fig5_rrd(args.rrd, scenario, panels, start, goal, meta=meta)
+    if not args.out and not args.png and not args.rrd:
         np.savetxt(sys.stdout, Q[: min(args.n, 10)], fmt="%.6g")
     return 0
 
@@ -165,7 +187,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--condition", default="all", help="all, init, goal or none")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="write the samples as .npy")
-    p.add_argument("--png", help="write the Fig. 5-style plot")
+    p.add_argument("--png", help="write a plot of the samples (one panel; five with --fig5)")
+    p.add_argument(
+        "--fig5",
+        action="store_true",
+        help="the paper's Fig. 5: samples under all four conditionings and uniform (needs --start and --goal)",
+    )
+    p.add_argument("--rrd", help="write the Fig. 5 samples (every conditioning and uniform) as a rerun recording")
     p.set_defaults(func=cmd_sample)
 
     p = sub.add_parser("push", help="upload a model folder to the hub")

@@ -33,6 +33,8 @@ BASES: dict[str, tuple[str, bool, bool]] = {
 LEARNED_SUFFIXES: dict[str, str] = {"flow": "flow", "cvae": "cvae"}
 #: Whole planners registered by other modules: name -> callable(scenario, start, goal, budget, seed, model, **kw).
 EXTRA_PLANNERS: dict[str, Callable[..., PlanResult]] = {}
+#: Whole planners in their own module, imported (and so registered) on first use: name -> module.
+LAZY_PLANNERS: dict[str, str] = {"mpnet": "pfbench.mpnet"}
 #: Default steering range (OMPL ``setRange``) per scenario, in the scenario's metric.
 DEFAULT_RANGE = {"2d": 10.0, "4d": 15.0, "6d": 1.0}
 #: OMPL's usual goal bias, kept for the RRT* variants.
@@ -62,11 +64,17 @@ def register_planner(name: str, fn: Callable[..., PlanResult]) -> None:
 
 def parse_planner(name: str) -> tuple[str, str]:
     """``"rrtstar-flow"`` -> ``("rrtstar", "flow")``; ``"rrtstar"`` -> ``("rrtstar", "uniform")``."""
+    if name not in EXTRA_PLANNERS and name in LAZY_PLANNERS:
+        import importlib
+
+        importlib.import_module(LAZY_PLANNERS[name])
     if name in EXTRA_PLANNERS:
         return name, "own"
     base, _, suffix = name.partition("-")
     if base not in BASES or (suffix and suffix not in LEARNED_SUFFIXES):
-        known = sorted([*BASES, *(f"{b}-{s}" for b in BASES for s in LEARNED_SUFFIXES), *EXTRA_PLANNERS])
+        known = sorted(
+            {*BASES, *(f"{b}-{s}" for b in BASES for s in LEARNED_SUFFIXES), *EXTRA_PLANNERS, *LAZY_PLANNERS}
+        )
         raise PFError(f"unknown planner {name!r}: choose from {', '.join(known)}")
     return base, (suffix or "uniform")
 
@@ -156,7 +164,17 @@ def run_planner(
     """
     base, sampler_name = parse_planner(name)
     if base in EXTRA_PLANNERS:
-        return EXTRA_PLANNERS[base](scenario, start, goal, budget=budget, seed=seed, model=model, trace=trace)
+        return EXTRA_PLANNERS[base](
+            scenario,
+            start,
+            goal,
+            budget=budget,
+            seed=seed,
+            model=model,
+            trace=trace,
+            time_limit=time_limit,
+            range_=range_,
+        )
     start = scenario.check_configuration(start, "start")
     goal = scenario.check_configuration(goal, "goal")
     budget = int(budget)

@@ -159,7 +159,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch-size", type=int, default=512)
     p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--arch", default="flow", help="architecture (default flow)")
+    p.add_argument(
+        "--arch", default="flow", help="architecture: flow (default), cvae (CVAE sampler) or mpnet (MPNet networks)"
+    )
     p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyper-parameters, e.g. blocks=8")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_train)

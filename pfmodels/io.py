@@ -55,23 +55,42 @@ def render_card(config: dict[str, Any]) -> str:
     """The model card (Markdown with YAML front matter) of a config."""
     tr = config.get("training", {})
     data = config.get("data", {})
+    # architectures may describe themselves (class attributes card_kind, card_summary, card_usage)
+    from pfmodels.registry import get_arch
+
+    cls = get_arch(config["arch"])
+    summary = getattr(cls, "card_summary", None)
+    summary_lines = (
+        [summary]
+        if summary
+        else [
+            "A conditional distribution Q(q | ω, q_init, q_target) over configurations, trained on",
+            "expert (near-optimal) paths, used as the sampling distribution of RRT*-family planners",
+            "(Lai et al., *Learning to Plan Optimally with Flow-based Motion Planner*, CoRL 2020).",
+        ]
+    )
+    usage = list(
+        getattr(cls, "card_usage", None)
+        or [
+            "import pfmodels",
+            'model = pfmodels.load("<this repo or folder>")',
+            's = model.sampler(scenario, start, goal, condition="all", seed=0)',
+            "Q = s.draw(1000)",
+        ]
+    )
+    kind = getattr(cls, "card_kind", "sampler")
     lines = [
         "---",
         "library_name: plannerflows",
         "tags: [motion-planning, normalizing-flows, plannerflows]",
         "license: bsd-3-clause",
         "---",
-        f"# PlannerFlows {config['arch']} sampler for scenario `{config['scenario']}` ({config['dof']} dof)",
+        f"# PlannerFlows {config['arch']} {kind} for scenario `{config['scenario']}` ({config['dof']} dof)",
         "",
-        "A conditional distribution Q(q | ω, q_init, q_target) over configurations, trained on",
-        "expert (near-optimal) paths, used as the sampling distribution of RRT*-family planners",
-        "(Lai et al., *Learning to Plan Optimally with Flow-based Motion Planner*, CoRL 2020).",
+        *summary_lines,
         "",
         "```python",
-        "import pfmodels",
-        'model = pfmodels.load("<this repo or folder>")',
-        's = model.sampler(scenario, start, goal, condition="all", seed=0)',
-        "Q = s.draw(1000)",
+        *usage,
         "```",
         "",
         "## Training",

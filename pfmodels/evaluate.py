@@ -8,6 +8,10 @@
   of a draw to the expert path, densified to ``radius / 2`` spacing), ``coverage`` (fraction of
   the densified path's configurations with a draw within ``radius``; default 5 % of the
   bounds' diagonal).
+- ratios flow vs uniform (what the model card reports): ``free_ratio`` = free_flow / free_uniform,
+  ``path_dist_ratio`` = path_dist_uniform / path_dist_flow (how many times closer to the expert
+  path), ``coverage_ratio`` = coverage_flow / coverage_uniform; > 1 means better than uniform
+  (``inf`` when the uniform value is 0 and the flow's is not).
 """
 
 from __future__ import annotations
@@ -90,8 +94,18 @@ def evaluate(
     out["samples_per_problem"] = n
     for k, v in acc.items():
         out[k] = float(np.sum(v)) if k == "nonfinite" else float(np.mean(v))
+    if "free_flow" in out:
+        out["free_ratio"] = _ratio(out["free_flow"], out["free_uniform"])
+        out["path_dist_ratio"] = _ratio(out["path_dist_uniform"], out["path_dist_flow"])
+        out["coverage_ratio"] = _ratio(out["coverage_flow"], out["coverage_uniform"])
     out["dof"] = dof
     return out
+
+
+def _ratio(a: float, b: float) -> float:
+    if b > 0:
+        return float(a / b)
+    return float("nan") if a == 0 else float("inf")
 
 
 def table(metrics: dict[str, Any]) -> str:
@@ -100,10 +114,11 @@ def table(metrics: dict[str, Any]) -> str:
     lines.append(f"{'NLL (nats/dim)':<22}{'value':>10}")
     for c in (*CONDITIONS, "uniform"):
         lines.append(f"  {c:<20}{metrics[f'nll_{c}']:>10.4f}")
-    lines.append(f"{'samples':<22}{'flow':>10}{'uniform':>10}")
+    lines.append(f"{'samples':<22}{'flow':>10}{'uniform':>10}{'ratio':>10}")
     for k, label in (("free", "free fraction"), ("path_dist", "dist to path"), ("coverage", "coverage")):
         if f"{k}_flow" in metrics:
-            lines.append(f"  {label:<20}{metrics[f'{k}_flow']:>10.4f}{metrics[f'{k}_uniform']:>10.4f}")
+            ratio = metrics.get(f"{k}_ratio", float("nan"))
+            lines.append(f"  {label:<20}{metrics[f'{k}_flow']:>10.4f}{metrics[f'{k}_uniform']:>10.4f}{ratio:>10.3g}")
     lines.append(
         f"coverage radius {metrics['radius']:.4g}; non-finite draws replaced: {int(metrics.get('nonfinite', 0))}"
     )

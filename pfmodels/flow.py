@@ -93,36 +93,45 @@ class BoundsTransform(Transform):
 
 
 class FastRQSTransform(MonotonicRQSTransform):
-    """zuko's monotonic rational-quadratic spline, parameterised exactly as zuko does it, with a
-    faster softmax: torch's softmax over a last axis of ~8 bins is ~10x slower on CPU than
-    ``exp / sum``, and zuko's soft clamp bounds the logits (|x| < -log(slope)/2), so the plain
-    form is numerically safe. The spline itself (forward, inverse, log-det) is zuko's.
+    """zuko's monotonic rational-quadratic spline, parameterised exactly as zuko does it, from the
+    packed hyper-network output ``[widths (K) | heights (K) | derivatives (K - 1)]`` (the order
+    of zuko's ``unpack``), with fewer and cheaper tensor operations: one soft clamp and one
+    ``exp`` over the packed tensor, and the padded cumulative sums of both softmaxes as one
+    matrix product. zuko's soft clamp bounds the logits (|x| < -log(slope)/2), so the softmax
+    needs no max subtraction. The spline itself (bins, forward, inverse, log-det) is zuko's.
     """
 
-    def __init__(
-        self, widths: Tensor, heights: Tensor, derivatives: Tensor, bound: float = 5.0, slope: float = 1e-3
-    ) -> None:
+    def __init__(self, packed: Tensor, bins: int, bound: float = 5.0, slope: float = 1e-3) -> None:
         Transform.__init__(self)
-        log_slope = float(np.log(slope))
-        widths = widths / (1 + abs(2 * widths / log_slope))
-        heights = heights / (1 + abs(2 * heights / log_slope))
-        derivatives = derivatives / (1 + abs(derivatives / log_slope))
-        widths = nn.functional.pad(_softmax(widths), (1, 0), value=0)
-        heights = nn.functional.pad(_softmax(heights), (1, 0), value=0)
-        derivatives = nn.functional.pad(derivatives, (1, 1), value=0)
-        self.horizontal = bound * (2 * torch.cumsum(widths, dim=-1) - 1)
-        self.vertical = bound * (2 * torch.cumsum(heights, dim=-1) - 1)
-        self.derivatives = torch.exp(derivatives)
+        clamp, cumsum = _rqs_constants(int(bins), float(slope), packed.dtype, packed.device)
+        e = torch.exp(packed / (1.0 + packed.abs() * clamp))
+        knots = (e[..., : 2 * bins] @ cumsum).unflatten(-1, (2, bins + 1))  # [0, cumsum] per softmax
+        knots = knots * ((2.0 * bound) / knots[..., -1:]) - bound
+        self.horizontal, self.vertical = knots.unbind(-2)
+        self.derivatives = nn.functional.pad(e[..., 2 * bins :], (1, 1), value=1.0)  # exp(0) at the ends
 
 
-def _softmax(x: Tensor) -> Tensor:
-    e = torch.exp(x)
-    return e / e.sum(dim=-1, keepdim=True)
+_RQS_CONSTANTS: dict[tuple, tuple[Tensor, Tensor]] = {}
 
 
-def CircularRQSTransform(*phi: Tensor, slope: float = 1e-3) -> Transform:  # noqa: N802 (zuko's name)
+def _rqs_constants(bins: int, slope: float, dtype: torch.dtype, device: torch.device) -> tuple[Tensor, Tensor]:
+    """Soft-clamp factors of the packed parameters and the (2K, 2(K+1)) padded-cumsum matrix."""
+    key = (bins, slope, dtype, str(device))
+    if key not in _RQS_CONSTANTS:
+        ls = -float(np.log(slope))
+        f64 = torch.float64
+        clamp = torch.cat([torch.full((2 * bins,), 2.0 / ls, dtype=f64), torch.full((bins - 1,), 1.0 / ls, dtype=f64)])
+        tri = torch.triu(torch.ones(bins, bins + 1, dtype=f64), diagonal=1)  # column j sums the first j entries
+        cumsum = torch.block_diag(tri, tri)
+        _RQS_CONSTANTS[key] = (clamp.to(dtype=dtype, device=device), cumsum.to(dtype=dtype, device=device))
+    return _RQS_CONSTANTS[key]
+
+
+def CircularRQSTransform(packed: Tensor, bins: int, slope: float = 1e-3) -> Transform:  # noqa: N802 (zuko's name)
     """zuko's circular spline (as in ``zuko.flows.spline``): half-turn shift, then an RQS on [-π, π]."""
-    return ComposedTransform(CircularShiftTransform(bound=np.pi), FastRQSTransform(*phi, bound=np.pi, slope=slope))
+    return ComposedTransform(
+        CircularShiftTransform(bound=np.pi), FastRQSTransform(packed, bins, bound=np.pi, slope=slope)
+    )
 
 
 class ContextHyper(nn.Module):
@@ -158,10 +167,35 @@ class ContextHyper(nn.Module):
         if self.circ_a:
             x_a = torch.cat([x_a, torch.cos(x_a), torch.sin(x_a)], dim=-1)
             w = w * self.keep
-        h = torch.relu_(torch.addmm(bias, x_a, w.t()) if bias.dim() == 1 else x_a @ w.t() + bias)
+        fused = bias.dim() == 1 and x_a.dim() == 2  # addmm: one fused call for a batch and a shared bias
+        h = torch.relu_(torch.addmm(bias, x_a, w.t()) if fused else x_a @ w.t() + bias)
         for layer in self.hidden:
             h = torch.relu_(layer(h))
         return self.last(h)
+
+
+class FastCouplingTransform(CouplingTransform):
+    """zuko's :class:`~zuko.transforms.CouplingTransform` (same maths, same ``meta``) with cheaper
+    tensor plumbing: the halves are taken with ``index_select`` and put back with one
+    ``index_copy`` (``x_a`` passes through unchanged), instead of advanced indexing and two
+    index-puts into an empty tensor, which cost ~10x more on CPU for a (10⁴, dof) batch.
+    """
+
+    def split(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        return x.index_select(-1, self.idx_a), x.index_select(-1, self.idx_b)
+
+    def _call(self, x: Tensor) -> Tensor:
+        x_a, x_b = self.split(x)
+        return x.index_copy(-1, self.idx_b, self.meta(x_a)(x_b))
+
+    def _inverse(self, y: Tensor) -> Tensor:
+        y_a, y_b = self.split(y)
+        return y.index_copy(-1, self.idx_b, self.meta(y_a).inv(y_b))
+
+    def call_and_ladj(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        x_a, x_b = self.split(x)
+        y_b, ladj = self.meta(x_a).call_and_ladj(x_b)
+        return x.index_copy(-1, self.idx_b, y_b), ladj
 
 
 class ConditionalCoupling(GeneralCouplingTransform):
@@ -185,9 +219,9 @@ class ConditionalCoupling(GeneralCouplingTransform):
         if kind == "affine":
             univariate, shapes = MonotonicAffineTransform, [(), ()]
         elif kind == "spline":
-            univariate, shapes = partial(FastRQSTransform, bound=6.0), [(bins,), (bins,), (bins - 1,)]
+            univariate, shapes = partial(FastRQSTransform, bins=bins, bound=6.0), [(3 * bins - 1,)]
         elif kind == "circular":
-            univariate, shapes = CircularRQSTransform, [(bins,), (bins,), (bins - 1,)]
+            univariate, shapes = partial(CircularRQSTransform, bins=bins), [(3 * bins - 1,)]
         else:
             raise PFError(f"unknown coupling kind {kind!r}")
         super().__init__(features, context, mask, univariate=univariate, shapes=shapes, hidden_features=())
@@ -208,7 +242,7 @@ class ConditionalCoupling(GeneralCouplingTransform):
 
     def with_bias(self, bias: Tensor) -> Transform:
         """The block's transform for a precomputed context bias ``W_c·c + b``."""
-        return CouplingTransform(partial(self.meta, bias), self.mask)
+        return FastCouplingTransform(partial(self.meta, bias), self.mask)
 
 
 def block_layout(n_lin: int, n_circ: int, blocks: int, seed: int = 0) -> list[tuple[list[int], str]]:

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from pfdata.cliutil import atomic_path
+from pfdata.errors import PFError
 
 
 def plot_samples(
@@ -105,7 +106,7 @@ def plot_fig5(
     from pfmodels.views import COLORS, LABELS
 
     if not samples_by_cond:
-        raise ValueError("plot_fig5 needs at least one panel")
+        raise PFError("plot_fig5 needs at least one panel")
     name = scenario.name
     k = len(samples_by_cond)
     fig, axes = plt.subplots(1, k, figsize=(4.2 * k, 4.9), squeeze=False, sharex=True, sharey=True)

@@ -110,6 +110,8 @@ def write_fig5_rrd(
     )
 
     path = check_rrd_path(path)
+    if not samples:
+        raise PFError("the Fig. 5 recording needs at least one panel of samples")
     panels = [p for p in PANELS if p in samples] + [p for p in samples if p not in PANELS]
     free = free_fractions(scenario, samples)
     r = point_radius(scenario)

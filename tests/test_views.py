@@ -170,3 +170,8 @@ def test_6d_fig5(tmp_path: Path) -> None:
     assert v.returncode == 0, v.stdout + v.stderr
     with pytest.raises(PFError, match="must name a .rrd"):
         write_fig5_rrd(tmp_path / "x.png", sc, samples, start, goal)
+    with pytest.raises(PFError, match="at least one panel"):
+        plot_fig5(sc, {}, start, goal, tmp_path / "empty.png")
+    with pytest.raises(PFError, match="at least one panel"):
+        write_fig5_rrd(tmp_path / "empty.rrd", sc, {}, start, goal)
+    assert not (tmp_path / "empty.png").exists() and not (tmp_path / "empty.rrd").exists()

@@ -1,7 +1,11 @@
 """Benchmark: time to draw 10,000 flow samples for one query (condition encoded once).
 
 Targets on the 2-core CPU: 2-D ≤ 10 ms, 4-D ≤ 15 ms, 6-D ≤ 25 ms. Prints the median and best
-of ``--repeats`` draws per scenario (untrained weights of the default size, or ``--model``).
+wall time of ``--repeats`` draws per scenario, and the median CPU time of the process (which other
+jobs on a shared machine inflate less), for untrained weights of the default size or ``--model``.
+
+One intra-op thread by default, as in ``pfbench run`` workers and ``pfbench perf``: with a second
+busy core, two OpenMP threads make these small ops many times slower (``--threads 2`` to see it).
 
     python benchmarks/bench_flow.py [--scenarios 2d 4d 6d] [--threads 1] [--hp blocks=8 hidden=64]
 """
@@ -34,7 +38,7 @@ def main() -> None:
     ap.add_argument("--scenarios", nargs="+", default=["2d", "4d", "6d"])
     ap.add_argument("--n", type=int, default=10_000)
     ap.add_argument("--repeats", type=int, default=30)
-    ap.add_argument("--threads", type=int, default=0, help="torch threads (0 = leave torch's default)")
+    ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads (0 = torch's default)")
     ap.add_argument("--hp", nargs="*", default=[], help="flow hyper-parameters key=value")
     ap.add_argument("--model", default=None, help="a trained model instead of default-size random weights")
     args = ap.parse_args()
@@ -64,16 +68,18 @@ def main() -> None:
         s = model.sampler(sc, a, g, condition="all", seed=0)
         t_cond = time.perf_counter() - t0
         s.draw(args.n)
-        times = []
+        times, cpu = [], []
         for _ in range(args.repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             s.draw(args.n)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
         ms = np.array(times) * 1e3
         results[name] = float(np.median(ms))
         print(
-            f"{name}: draw({args.n}) median {np.median(ms):.2f} ms, best {ms.min():.2f} ms; "
-            f"condition encoding {t_cond * 1e3:.2f} ms; params {sum(p.numel() for p in model.parameters())}"
+            f"{name}: draw({args.n}) median {np.median(ms):.2f} ms, best {ms.min():.2f} ms, "
+            f"CPU median {np.median(cpu) * 1e3:.2f} ms; condition encoding {t_cond * 1e3:.2f} ms; "
+            f"params {sum(p.numel() for p in model.parameters())}"
         )
     print(json.dumps({"flow_sample_10k_ms": results}))
 

@@ -20,7 +20,6 @@ from zuko.utils import unpack
 
 import pfdata
 from pfdata.errors import PFError
-from pfdata.problems import sample_pair
 from pfmodels.data import scenario_meta
 from pfmodels.evaluate import densify, evaluate, sample_stats, table
 from pfmodels.flow import FastCouplingTransform, FastRQSTransform, FlowModel
@@ -54,6 +53,12 @@ def inside(sc, n: int, seed: int, margin: float = 1e-3, dtype=torch.float64) -> 
     low, high = (torch.as_tensor(b, dtype=dtype) for b in sc.bounds)
     u = torch.rand(n, sc.dof, generator=torch.Generator().manual_seed(seed), dtype=dtype)
     return low + (high - low) * (margin + (1 - 2 * margin) * u)
+
+
+def pair(sc, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A start and a goal inside the bounds (the sampler does not need them collision-free)."""
+    a, g = sc.sample_uniform(rng, 2)
+    return a, g
 
 
 def in_bounds(sc, Q: np.ndarray) -> bool:
@@ -181,7 +186,7 @@ def test_plus_minus_pi_is_one_place(scenarios) -> None:
 def test_bounds_hold_on_samples_even_for_extreme_latents(scenarios, name, monkeypatch) -> None:
     sc = scenarios[name]
     model = random_flow(sc, scale=1.0, dtype=torch.float32)  # far from the identity
-    a, g = sample_pair(sc, np.random.default_rng(0))
+    a, g = pair(sc, np.random.default_rng(0))
     s = model.sampler(sc, a, g, condition="all", seed=0)
     assert in_bounds(sc, s.draw(4000))
     extremes = torch.tensor([-1e30, -1e6, -60.0, -8.0, 8.0, 60.0, 1e6, 1e30])
@@ -201,7 +206,7 @@ def test_bounds_hold_on_samples_even_for_extreme_latents(scenarios, name, monkey
 def test_nonfinite_samples_replaced_by_uniform_and_counted(scenarios) -> None:
     sc = scenarios["4d"]
     model = random_flow(sc, scale=0.1, dtype=torch.float32)
-    a, g = sample_pair(sc, np.random.default_rng(1))
+    a, g = pair(sc, np.random.default_rng(1))
     s = model.sampler(sc, a, g, seed=2)
     clean = model.sampler(sc, a, g, seed=2).draw(100)
     real = s._transform
@@ -228,8 +233,8 @@ def test_partial_condition_sampling(scenarios, name) -> None:
     sc = scenarios[name]
     model = random_flow(sc, scale=0.2, dtype=torch.float32)
     rng = np.random.default_rng(3)
-    a, g = sample_pair(sc, rng)
-    a2, g2 = sample_pair(sc, rng)
+    a, g = pair(sc, rng)
+    a2, g2 = pair(sc, rng)
     draws = {}
     for cond, start, goal in (("all", a, g), ("init", a, None), ("goal", None, g), ("none", None, None)):
         Q = model.sampler(sc, start, goal, condition=cond, seed=4).draw(1000)
@@ -251,7 +256,7 @@ def test_partial_condition_sampling(scenarios, name) -> None:
 def test_sampling_deterministic_for_a_seed(scenarios) -> None:
     sc = scenarios["2d"]
     model = random_flow(sc, scale=0.2, dtype=torch.float32)
-    a, g = sample_pair(sc, np.random.default_rng(5))
+    a, g = pair(sc, np.random.default_rng(5))
     s1, s2 = model.sampler(sc, a, g, seed=9), model.sampler(sc, a, g, seed=9)
     assert np.array_equal(s1.draw(300), s2.draw(300)) and np.array_equal(s1.draw(7), s2.draw(7))
     assert not np.array_equal(model.sampler(sc, a, g, seed=10).draw(300), model.sampler(sc, a, g, seed=9).draw(300))
@@ -383,7 +388,7 @@ def test_corrupt_checkpoint_is_one_line_error(synth, tmp_path) -> None:
 def test_map_loss_prior(synth) -> None:
     model = build(make_config("flow", synth.meta, {**TINY, "prior_sigma": 0.5}))
     sq = sum(float((p.detach().double() ** 2).sum()) for p in model.parameters())
-    assert float(model.prior_penalty(1000)) == pytest.approx(sq / (2 * 0.25 * 1000), rel=1e-5)
+    assert float(model.prior_penalty(1000).detach()) == pytest.approx(sq / (2 * 0.25 * 1000), rel=1e-5)
 
 
 def test_evaluate_metrics(synth, straight) -> None:

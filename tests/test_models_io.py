@@ -19,7 +19,6 @@ from torch import nn
 import pfdata
 import pfmodels
 from pfdata.errors import PFError
-from pfdata.problems import sample_pair
 from pfdata.scenes.maps import save_map_image
 from pfmodels.data import scenario_meta
 from pfmodels.io import CARD_NAME, CONFIG_NAME, WEIGHTS_NAME, load_dir, push_model
@@ -64,7 +63,7 @@ def saved(model4, tmp_path_factory) -> Path:
 
 
 def draws(model, sc, seed: int = 5, n: int = 400, condition: str = "all") -> np.ndarray:
-    a, g = sample_pair(sc, np.random.default_rng(11))
+    a, g = sc.sample_uniform(np.random.default_rng(11), 2)
     return model.sampler(sc, a, g, condition=condition, seed=seed).draw(n)
 
 
@@ -191,10 +190,9 @@ assert "huggingface_hub" not in sys.modules
 import numpy as np
 import pfdata, pfmodels
 from pfdata.errors import PFError
-from pfdata.problems import sample_pair
 import huggingface_hub.constants as c
 sc = pfdata.scenario("4d", seed=2)
-a, g = sample_pair(sc, np.random.default_rng(11))
+a, g = sc.sample_uniform(np.random.default_rng(11), 2)
 out = {"offline": c.HF_HUB_OFFLINE, "cache": c.HF_HUB_CACHE}
 for src in sys.argv[2:4]:
     m = pfmodels.load(src)

@@ -4,8 +4,9 @@ Targets on the 2-core CPU: 2-D ≤ 10 ms, 4-D ≤ 15 ms, 6-D ≤ 25 ms. Prints t
 wall time of ``--repeats`` draws per scenario, and the median CPU time of the process (which other
 jobs on a shared machine inflate less), for untrained weights of the default size or ``--model``.
 
-One intra-op thread by default, as in ``pfbench run`` workers and ``pfbench perf``: with a second
-busy core, two OpenMP threads make these small ops many times slower (``--threads 2`` to see it).
+One intra-op thread by default, as in ``pfbench run`` workers, ``pfbench perf`` and the sampler's
+own default (``model.sampler(..., threads=1)``): with a second busy core, two OpenMP threads make
+these small ops 20-70x slower (``--threads 2`` to see it).
 
     python benchmarks/bench_flow.py [--scenarios 2d 4d 6d] [--threads 1] [--hp blocks=8 hidden=64]
 """
@@ -65,7 +66,7 @@ def main() -> None:
         model.eval()
         a, g = pfdata.problems.sample_pair(sc, np.random.default_rng(0))
         t0 = time.perf_counter()
-        s = model.sampler(sc, a, g, condition="all", seed=0)
+        s = model.sampler(sc, a, g, condition="all", seed=0, threads=args.threads or None)
         t_cond = time.perf_counter() - t0
         s.draw(args.n)
         times, cpu = [], []

@@ -8,7 +8,9 @@ planners only need :meth:`PlannerModel.sampler`.
 
 from __future__ import annotations
 
+import contextlib
 from abc import ABC, abstractmethod
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -20,16 +22,39 @@ from pfdata.errors import PFError
 
 Batch = dict[str, Tensor]
 
+#: torch intra-op threads while a sampler draws. The draws are many small tensor operations; with
+#: two OpenMP threads and the other core busy (a shared machine, parallel planner workers) they
+#: run 20-70x slower than on one thread, and on an idle core one thread is nearly as fast.
+DRAW_THREADS = 1
+
+
+@contextlib.contextmanager
+def intra_op_threads(n: int | None) -> Iterator[None]:
+    """Run the block with ``n`` torch intra-op threads (``None``: leave torch's setting)."""
+    old = torch.get_num_threads()
+    if n is None or n == old:
+        yield
+        return
+    torch.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
 
 class ConditionedSampler(ABC):
     """Draws configurations for one planning query; the condition is encoded once.
 
     ``draw(n)`` returns ``(n, dof)`` float64, always finite and inside the scenario's bounds
     (continuous joints wrapped to ``[-π, π)``); non-finite draws are replaced by uniform ones
-    and counted in :attr:`nonfinite`. Deterministic for a seed.
+    and counted in :attr:`nonfinite`. Deterministic for a seed. ``threads``: torch intra-op
+    threads while drawing (:data:`DRAW_THREADS`; ``None`` keeps torch's setting).
     """
 
-    def __init__(self, scenario: Any, seed: int = 0) -> None:
+    def __init__(self, scenario: Any, seed: int = 0, threads: int | None = DRAW_THREADS) -> None:
+        if threads is not None and int(threads) < 1:
+            raise PFError(f"sampler threads must be >= 1 (or None), got {threads}")
+        self.threads = None if threads is None else int(threads)
         self.scenario = scenario
         self.low, self.high = (np.asarray(b, dtype=np.float64) for b in scenario.bounds)
         self.continuous = np.asarray(scenario.continuous, dtype=bool)
@@ -48,7 +73,8 @@ class ConditionedSampler(ABC):
             raise PFError(f"number of samples must be >= 0, got {n}")
         if n == 0:
             return np.zeros((0, self.low.shape[0]))
-        Q = np.array(self._draw_raw(n), dtype=np.float64, copy=True)
+        with intra_op_threads(self.threads):
+            Q = np.array(self._draw_raw(n), dtype=np.float64, copy=True)
         bad = ~np.isfinite(Q).all(axis=1)
         if bad.any():
             k = int(bad.sum())

@@ -49,7 +49,7 @@ from zuko.transforms import (
 from zuko.utils import unpack
 
 from pfdata.errors import PFError
-from pfmodels.base import Batch, ConditionedSampler, PlannerModel
+from pfmodels.base import DRAW_THREADS, Batch, ConditionedSampler, PlannerModel, intra_op_threads
 from pfmodels.condition import ConditionEncoder, check_condition, scenario_cloud
 from pfmodels.registry import register
 
@@ -410,8 +410,9 @@ class FlowModel(PlannerModel):
         goal: np.ndarray | None,
         condition: str = "all",
         seed: int = 0,
+        threads: int | None = DRAW_THREADS,
     ) -> FlowSampler:
-        return FlowSampler(self, scenario, start, goal, condition, seed)
+        return FlowSampler(self, scenario, start, goal, condition, seed, threads=threads)
 
 
 def _query_config(q: np.ndarray | None, dof: int, used: bool, what: str) -> Tensor:
@@ -436,15 +437,16 @@ class FlowSampler(ConditionedSampler):
         goal: np.ndarray | None,
         condition: str = "all",
         seed: int = 0,
+        threads: int | None = DRAW_THREADS,
     ) -> None:
         model.check_scenario(scenario)
-        super().__init__(scenario, seed)
+        super().__init__(scenario, seed, threads=threads)
         use_i, use_g = check_condition(condition)
         self.model = model
         self.condition = condition
         s = _query_config(start, model.dof, use_i, "start")
         g = _query_config(goal, model.dof, use_g, "goal")
-        with torch.inference_mode():
+        with torch.inference_mode(), intra_op_threads(self.threads):
             code = model.encoder.cloud(torch.from_numpy(scenario_cloud(scenario)))
             self.context = model.encoder(code, s, g, torch.tensor(float(use_i)), torch.tensor(float(use_g)))
             self._transform = model.latent_sampler(self.context)

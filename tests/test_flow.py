@@ -265,6 +265,27 @@ def test_sampling_deterministic_for_a_seed(scenarios) -> None:
         s1.draw(-1)
 
 
+def test_draws_use_their_own_thread_count(scenarios, monkeypatch) -> None:
+    sc = scenarios["2d"]
+    model = random_flow(sc, scale=0.2, dtype=torch.float32)
+    seen: list[int] = []
+    s = model.sampler(sc, None, None, condition="none", seed=1)
+    real = s._draw_raw
+    monkeypatch.setattr(s, "_draw_raw", lambda n: seen.append(torch.get_num_threads()) or real(n))
+    torch.set_num_threads(2)
+    try:
+        Q = s.draw(500)
+        assert seen == [1] and torch.get_num_threads() == 2  # one thread while drawing, then restored
+        s.threads = None
+        Q2 = s.draw(500)
+        assert seen == [1, 2]
+    finally:
+        torch.set_num_threads(1)
+    assert in_bounds(sc, Q) and in_bounds(sc, Q2)
+    with pytest.raises(PFError, match="threads must be >= 1"):
+        model.sampler(sc, None, None, condition="none", threads=0)
+
+
 def test_model_for_another_dof_is_one_line_error(scenarios) -> None:
     model = random_flow(scenarios["2d"], dtype=torch.float32)
     for other in ("4d", "6d"):

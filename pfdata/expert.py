@@ -21,7 +21,9 @@ from pfdata.ompl_bridge import OmplSpace, _ompl, path_length, path_valid, quiet_
 from pfdata.scenarios.base import Scenario
 
 #: Planners the expert may use (OMPL 2.0.1 names); all minimise path length asymptotically.
-EXPERT_PLANNERS = ("rrtstar", "informedrrtstar", "sorrtstar", "bitstar", "aorrtc")
+EXPERT_PLANNERS = ("rrtstar", "informedrrtstar", "sorrtstar", "bitstar", "aorrtc", "bfmt")
+#: Planners whose budget is a number of samples (``iterations`` = ``setNumSamples``), not iterations.
+SAMPLE_BUDGET_PLANNERS = ("bfmt",)
 
 
 @dataclass(frozen=True)
@@ -66,10 +68,13 @@ class ExpertConfig:
 
 #: Per-scenario defaults, tuned with ``benchmarks/bench_generate.py`` (see docs/datasets.md).
 DEFAULT_EXPERT: dict[str, ExpertConfig] = {
-    "2d": ExpertConfig(planner="informedrrtstar", iterations=500, time_limit=5.0, spacing=4.0),
-    # informed samplers do not support the compound R² × SO(2)² space of the arm
-    "4d": ExpertConfig(planner="rrtstar", iterations=2000, max_iterations_factor=5, time_limit=10.0, spacing=4.0),
-    "6d": ExpertConfig(planner="informedrrtstar", iterations=3000, time_limit=30.0, spacing=0.1),
+    # 1,000 iterations of Informed RRT*: within 0.5 % of a 10,000-iteration run (docs/datasets.md)
+    "2d": ExpertConfig(planner="informedrrtstar", iterations=1000, time_limit=5.0, spacing=4.0),
+    # informed samplers do not support the compound R² × SO(2)² space of the arm, and RRT*
+    # leaves about half of the pairs unsolved there: bidirectional FMT* solves them all
+    "4d": ExpertConfig(planner="bfmt", iterations=10000, time_limit=20.0, spacing=4.0),
+    # Informed RRT* takes ~18 s a pair in 6-D; BFMT* with 8,000 samples about 2 s
+    "6d": ExpertConfig(planner="bfmt", iterations=8000, time_limit=30.0, spacing=0.1),
 }
 
 
@@ -146,7 +151,10 @@ class Expert:
             "sorrtstar": og.SORRTstar,
             "bitstar": og.BITstar,
             "aorrtc": og.AORRTC,
+            "bfmt": og.BFMT,
         }[c.planner](si)
+        if c.planner in SAMPLE_BUDGET_PLANNERS:
+            p.setNumSamples(int(c.iterations))
         if c.range is not None and hasattr(p, "setRange"):
             p.setRange(float(c.range))
         return p
@@ -169,10 +177,22 @@ class Expert:
         cap = t0 + c.time_limit
         budget, hard = c.iterations, c.iterations * c.max_iterations_factor
 
+        # RRT*-family planners only add their solution to ``pdef`` when ``solve`` returns:
+        # during the run, a finite best cost is what says a solution exists.
+        best = getattr(planner, "bestCost", None)
+        by_samples = c.planner in SAMPLE_BUDGET_PLANNERS
+
+        def solved() -> bool:
+            if best is not None:
+                return math.isfinite(best().value())
+            return pdef.hasExactSolution()
+
         def done() -> bool:
             count[0] += 1
             n = count[0]
-            if n >= budget and (n >= hard or pdef.hasExactSolution()):
+            if by_samples:  # BFMT* ends by itself once its samples are used
+                return (n & 63) == 0 and time.perf_counter() > cap
+            if n >= budget and (n >= hard or solved()):
                 return True
             # the clock is read rarely: it only guards against pathological runs
             return (n & 63) == 0 and time.perf_counter() > cap

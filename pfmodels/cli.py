@@ -36,7 +36,18 @@ def _hparams(items: list[str]) -> dict:
     return out
 
 
+def _set_threads(n: int | None) -> None:
+    if n is None:
+        return
+    if n < 1:
+        raise PFError(f"--threads must be >= 1, got {n}")
+    import torch
+
+    torch.set_num_threads(n)
+
+
 def cmd_train(args: argparse.Namespace) -> int:
+    _set_threads(args.threads)
     from pfmodels.data import load_data
     from pfmodels.train import train
 
@@ -164,6 +175,9 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyper-parameters, e.g. blocks=8")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--threads", type=int, default=None, help="torch intra-op threads (default: torch's; 1 on a busy machine)"
+    )
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("eval", help="held-out NLL and sample statistics against uniform")

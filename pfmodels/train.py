@@ -30,7 +30,7 @@ from pfmodels.io import save_model
 from pfmodels.registry import build, make_config
 
 #: Settings that must match for a run to resume from a checkpoint.
-_RESUME_KEYS = ("arch", "hparams", "seed", "batch_size", "lr", "fingerprint")
+_RESUME_KEYS = ("arch", "hparams", "seed", "batch_size", "scenes_per_batch", "lr", "fingerprint")
 
 
 def _subset(rows: Batch, limit: int, seed: int = 12345) -> Batch:
@@ -39,6 +39,26 @@ def _subset(rows: Batch, limit: int, seed: int = 12345) -> Batch:
         return rows
     idx = torch.randperm(n, generator=torch.Generator().manual_seed(seed))[:limit].sort().values
     return {k: v[idx] for k, v in rows.items()}
+
+
+def scene_grouped_batches(
+    scenes: torch.Tensor, batch_size: int, scenes_per_batch: int, generator: torch.Generator
+) -> list[torch.Tensor]:
+    """One epoch's batches (row indices): every row once, each batch from ``scenes_per_batch`` scenes.
+
+    The obstacle encoder runs once per distinct scene of a batch and dominates a step's cost
+    (512 points each), so batches mix a few random scenes instead of all of them: scenes are
+    shuffled into groups, each group's rows shuffled and cut into batches, and the batches of
+    all groups shuffled.
+    """
+    uniq = torch.unique(scenes)
+    order = uniq[torch.randperm(len(uniq), generator=generator)]
+    batches: list[torch.Tensor] = []
+    for i in range(0, len(order), max(1, scenes_per_batch)):
+        rows = torch.nonzero(torch.isin(scenes, order[i : i + scenes_per_batch])).squeeze(1)
+        rows = rows[torch.randperm(len(rows), generator=generator)]
+        batches.extend(rows.split(batch_size))
+    return [batches[j] for j in torch.randperm(len(batches), generator=generator).tolist()]
 
 
 def mean_nll(model: Any, rows: Batch, clouds: torch.Tensor, condition: str = "all", batch_size: int = 4096) -> float:
@@ -75,6 +95,7 @@ def train(
     batch_size: int = 512,
     lr: float = 1e-3,
     seed: int = 0,
+    scenes_per_batch: int = 8,
     progress: bool = True,
     command: str | None = None,
     val_max: int = 20_000,
@@ -96,7 +117,14 @@ def train(
     val_rows = _subset(model.prepare_split(data.split("val")), val_max)
     n_train = next(iter(train_rows.values())).shape[0]
     n_val = next(iter(val_rows.values())).shape[0]
-    config["training"] = {"epochs": epochs, "batch_size": batch_size, "lr": lr, "seed": seed, "command": command}
+    config["training"] = {
+        "epochs": epochs,
+        "batch_size": batch_size,
+        "scenes_per_batch": scenes_per_batch,
+        "lr": lr,
+        "seed": seed,
+        "command": command,
+    }
     config["data"] = {
         "source": data.source,
         "fingerprint": data.fingerprint,
@@ -110,6 +138,7 @@ def train(
         "seed": seed,
         "batch_size": batch_size,
         "lr": lr,
+        "scenes_per_batch": scenes_per_batch,
         "fingerprint": data.fingerprint,
     }
     start_epoch, best, best_epoch = 0, math.inf, 0
@@ -134,12 +163,11 @@ def train(
     for epoch in range(start_epoch, epochs):
         t0 = time.perf_counter()
         gen = torch.Generator().manual_seed(seed * 1_000_003 + epoch)
-        perm = torch.randperm(n_train, generator=gen)
+        order = scene_grouped_batches(train_rows["scene"], batch_size, scenes_per_batch, gen)
         model.train()
         tot, count, skipped = 0.0, 0, 0
-        bar = tqdm(range(0, n_train, batch_size), desc=f"epoch {epoch + 1}/{epochs}", disable=not progress, leave=False)
-        for i in bar:
-            idx = perm[i : i + batch_size]
+        bar = tqdm(order, desc=f"epoch {epoch + 1}/{epochs}", disable=not progress, leave=False)
+        for idx in bar:
             batch = {k: v[idx] for k, v in train_rows.items()}
             nll = model.loss(batch, data.clouds, gen).mean()
             loss = nll + model.prior_penalty(n_train)

@@ -34,11 +34,6 @@ class SerialExecutor:
             yield job, fn(job)
 
 
-def _call(args: tuple[Callable[[Any], Any], Any]) -> tuple[Any, Any]:
-    fn, job = args
-    return job, fn(job)
-
-
 class ProcessExecutor:
     """Runs each job in a fresh spawned process, ``workers`` at a time."""
 
@@ -51,9 +46,23 @@ class ProcessExecutor:
         jobs = list(jobs)
         if not jobs:
             return
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures.process import BrokenProcessPool
+
         ctx = mp.get_context("spawn")
-        with ctx.Pool(min(self.workers, len(jobs)), maxtasksperchild=1) as pool:
-            yield from pool.imap_unordered(_call, [(fn, j) for j in jobs], chunksize=1)
+        # a fresh process per job (max_tasks_per_child=1); a worker that dies (e.g. a crash in a
+        # native library) is an error here, not a job silently lost and a pool waiting forever
+        with ProcessPoolExecutor(min(self.workers, len(jobs)), mp_context=ctx, max_tasks_per_child=1) as pool:
+            futures = {pool.submit(fn, j): j for j in jobs}
+            try:
+                for f in as_completed(futures):
+                    yield futures[f], f.result()
+            except BrokenProcessPool as exc:
+                for f in futures:
+                    f.cancel()
+                raise PFError(
+                    "a worker process died (a crash in native code?); finished jobs are kept: re-run to resume"
+                ) from exc
 
 
 def make_executor(kind: str = "process", workers: int = 2) -> Executor:

@@ -190,14 +190,17 @@ class Expert:
         def done() -> bool:
             count[0] += 1
             n = count[0]
-            if by_samples:  # BFMT* ends by itself once its samples are used
-                return (n & 63) == 0 and time.perf_counter() > cap
             if n >= budget and (n >= hard or solved()):
                 return True
             # the clock is read rarely: it only guards against pathological runs
             return (n & 63) == 0 and time.perf_counter() > cap
 
-        planner.solve(ob.PlannerTerminationCondition(done))
+        if by_samples:
+            # BFMT* ends by itself once its samples are used; a Python termination callback
+            # crashes OMPL 2.0.1's BFMT* now and then (segfault), so the cap is OMPL's own timer
+            planner.solve(float(c.time_limit))
+        else:
+            planner.solve(ob.PlannerTerminationCondition(done))
         t1 = time.perf_counter()
         if not pdef.hasExactSolution():
             return None
@@ -225,6 +228,6 @@ class Expert:
             planner=c.planner,
             planning_time_s=t1 - t0,
             simplify_time_s=t2 - t1,
-            iterations=count[0],
+            iterations=int(c.iterations) if by_samples else count[0],
             raw_vertices=len(raw),
         )

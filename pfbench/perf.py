@@ -10,7 +10,8 @@ Keys of the printed JSON (``CONTRACT.md``):
   and motion validator (:class:`pfdata.ompl_bridge.OmplSpace`), stopped at 10k vertices.
 - ``sampling_share``: share of a flow run's wall time spent in the sampler
   (``sampling_time_s / wall_time_s``); ``proposal_share`` adds the batched validity checks.
-- ``rrd_overhead``: (traced run − untraced run + ``write_run_rrd``) ÷ untraced run, 10k-node 2-D.
+- ``rrd_overhead``: (traced run − untraced run + ``write_run_rrd``) ÷ untraced run, 10k-node 2-D
+  (``rrd_trace_share`` and ``rrd_write_share``: the two parts).
 - ``is_valid_per_s`` {2d, 4d, 6d}: configurations per second through ``scenario.is_valid`` (batches).
 - ``edge_valid_median_us`` {2d, 4d, 6d}: median time of one ``edge_valid_xy`` call on RRT*-like
   edges (uniform start, steered one planner range towards a uniform target).
@@ -366,6 +367,8 @@ def measure(
                     "rrd_write_s": write_s,
                     "rrd_bytes": size_b,
                     "overhead": (traced.wall_time_s - plain_wall + write_s) / plain_wall,
+                    "trace_share": (traced.wall_time_s - plain_wall) / plain_wall,
+                    "write_share": write_s / plain_wall,
                 }
             )
     wall = {k: _med([x["wall_s"] for x in v]) for k, v in runs.items()}
@@ -378,6 +381,8 @@ def measure(
         out["sampling_share"] = None
         notes.append("sampling_share needs a 2d flow model: skipped")
     out["rrd_overhead"] = _med([o["overhead"] for o in overhead])
+    out["rrd_trace_share"] = _med([o["trace_share"] for o in overhead])  # recording the run's events
+    out["rrd_write_share"] = _med([o["write_share"] for o in overhead])  # write_run_rrd alone
     out["rrd_overhead_detail"] = {
         "sampler": "flow" if flow2 is not None else "uniform",
         "runs": overhead,

@@ -371,7 +371,9 @@ def test_perf_quick_keys(tmp_path, capsys, tiny_flow):
     assert all(v > 0 for v in data["rrtstar_10k_2d_wall_s"].values())
     assert data["flow_sample_10k_ms"]["2d"] > 0
     assert all(v > 0 for v in data["is_valid_per_s"].values())
-    assert 0 < data["sampling_share"] < 1 and data["rrd_overhead"] > 0
+    assert 0 < data["sampling_share"] < 1 and data["rrd_write_share"] > 0
+    # one repeat: the overhead is exactly its two parts (the trace part may be noise-negative on tiny runs)
+    assert data["rrd_overhead"] == pytest.approx(data["rrd_trace_share"] + data["rrd_write_share"], rel=1e-9)
     assert data["rrtstar_10k_6d_wall_s"]["uniform"] > 0
     ref = data["rrtstar_10k_2d_runs"]["ompl_reference"][0]
     assert ref["nodes"] == data["settings"]["budget_2d"]  # OMPL's own RRT* stopped at the node budget

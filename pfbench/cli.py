@@ -84,22 +84,63 @@ def read_problems(path: str, dof: int) -> list[tuple[list[float], list[float]]]:
 
 
 def _check_model(source: str, planners: list[str], scenario) -> None:
-    """Load ``--model`` once here so that a wrong model is a one-line error before any run."""
+    """Load a model once here so that a wrong model is a one-line error before any run."""
     import pfmodels
-    from pfbench.planners import LEARNED_SUFFIXES, parse_planner
 
     model = pfmodels.load(source)
     arch = str(model.config.get("arch"))
     for p in planners:
-        _, sampler = parse_planner(p)
-        if sampler in LEARNED_SUFFIXES and LEARNED_SUFFIXES[sampler] != arch:
-            raise PFError(f"planner {p} needs a {LEARNED_SUFFIXES[sampler]} model, --model {source} is a {arch} model")
+        want = planner_arch(p)
+        if want != arch:
+            raise PFError(f"planner {p} needs a {want} model, --model {source} is a {arch} model")
     model.check_scenario(scenario)
+
+
+def planner_arch(planner: str) -> str:
+    """The model architecture a learned planner draws from (``rrtstar-flow`` -> ``flow``, ``mpnet``)."""
+    from pfbench.planners import LEARNED_SUFFIXES, parse_planner
+
+    base, sampler = parse_planner(planner)
+    return LEARNED_SUFFIXES.get(sampler, base)
+
+
+def model_sources(values: list[str] | str | None, planners: list[str], scenario: str) -> dict[str, str]:
+    """Planner -> model source, from ``--model [ARCH=]SOURCE`` (repeatable).
+
+    A source without ``ARCH=`` serves the planners of its own architecture (read from its
+    config); a learned planner without a model of its architecture gets the shipped default
+    ``pretrained:<scenario>`` (flow) or ``pretrained:<scenario>-<arch>``.
+    """
+    import pfmodels
+    from pfbench.planners import needs_model
+
+    if isinstance(values, str):
+        values = [values]
+    by_arch: dict[str, str] = {}
+    for v in values or []:
+        arch, sep, src = v.partition("=")
+        if sep and arch and "/" not in arch and ":" not in arch:
+            by_arch[arch] = src
+        else:
+            by_arch.setdefault(str(pfmodels.load(v).config.get("arch")), v)
+    out = {}
+    for p in planners:
+        if needs_model(p):
+            arch = planner_arch(p)
+            out[p] = by_arch.get(arch, f"pretrained:{scenario}" if arch == "flow" else f"pretrained:{scenario}-{arch}")
+    return out
+
+
+def _check_models(models: dict[str, str], scenario) -> None:
+    by_source: dict[str, list[str]] = {}
+    for p, src in models.items():
+        by_source.setdefault(src, []).append(p)
+    for src, ps in by_source.items():
+        _check_model(src, ps, scenario)
 
 
 def build_tasks(args: argparse.Namespace, planners: list[str]) -> list:
     """The runs of ``pfbench run``: :func:`pfbench.runner.make_tasks`, or the ``--problems`` pairs."""
-    from pfbench.planners import needs_model
     from pfbench.problems import run_seed, scene_specs
     from pfbench.runner import Task, _scenario, make_tasks
 
@@ -113,18 +154,14 @@ def build_tasks(args: argparse.Namespace, planners: list[str]) -> list:
         raise PFError(f"--time-limit must be > 0 seconds, got {args.time_limit}")
     if args.workers < 1:
         raise PFError(f"--workers must be >= 1, got {args.workers}")
-    learned = [p for p in planners if needs_model(p)]
-    if learned and not args.model:
-        raise PFError(f"planner {learned[0]} needs --model (a directory, repo id or pretrained:{args.scenario})")
-    model = args.model if learned else None
+    models = model_sources(args.model, planners, args.scenario)
     if args.problems is None:
         if args.pairs is None:
             raise PFError("give --pairs P (or --problems FILE)")
         if args.pairs < 1:
             raise PFError(f"--pairs must be >= 1, got {args.pairs}")
         specs = scene_specs(args.scenario, args.envs, args.seed, args.scenes)
-        if model:
-            _check_model(model, learned, _scenario(specs[0]))
+        _check_models(models, _scenario(specs[0]))
         return make_tasks(
             args.scenario,
             planners,
@@ -134,7 +171,7 @@ def build_tasks(args: argparse.Namespace, planners: list[str]) -> list:
             seed=args.seed,
             envs=args.envs,
             scenes=args.scenes,
-            model=model,
+            model=models,
             rrd=args.rrd,
             time_limit=args.time_limit,
         )
@@ -144,8 +181,7 @@ def build_tasks(args: argparse.Namespace, planners: list[str]) -> list:
         if not 1 <= args.pairs <= len(pairs):
             raise PFError(f"--pairs must be between 1 and the {len(pairs)} pairs of {args.problems}, got {args.pairs}")
         pairs = pairs[: args.pairs]
-    if model:
-        _check_model(model, learned, _scenario(specs[0]))
+    _check_models(models, _scenario(specs[0]))
     tasks = []
     for spec in specs:
         sc = _scenario(spec)
@@ -166,7 +202,7 @@ def build_tasks(args: argparse.Namespace, planners: list[str]) -> list:
                             tuple(s.tolist()),
                             tuple(g.tolist()),
                             args.budget,
-                            model,
+                            models.get(p),
                             args.rrd,
                             args.time_limit,
                         )
@@ -201,12 +237,6 @@ def check_resume(tasks: list, out: Path, settings: dict[str, Any]) -> dict[str, 
                 raise PFError(
                     f"{out} holds runs made with {k} = {old[k]}, not {settings[k]}: use another --out or the same {k}"
                 )
-        if old.get("model") and settings["model"] and old["model"] != settings["model"]:
-            if any(t.model and needs_model(t.planner) for t in done):
-                raise PFError(
-                    f"{out} holds learned-sampler runs with --model {old['model']}, not {settings['model']}: "
-                    "use another --out"
-                )
     for t in done:
         f = out / "rows" / f"{t.run_id}.json"
         try:
@@ -225,10 +255,15 @@ def check_resume(tasks: list, out: Path, settings: dict[str, Any]) -> dict[str, 
                 f"{out} already holds run {t.run_id} for another problem (scene, pair, seed or budget): "
                 "use another --out"
             )
+        if needs_model(t.planner) and "model" in row and row["model"] != t.model:
+            raise PFError(
+                f"{out} holds run {t.run_id} made with the model {row['model']}, not {t.model}: use another --out"
+            )
     merged = dict(old)
     merged.update({k: v for k, v in settings.items() if v is not None or k not in merged})
-    if not settings["model"] and old.get("model"):
-        merged["model"] = old["model"]
+    models = dict(m.split("=", 1) for m in (old.get("model") or "").split(",") if "=" in m)
+    models.update(dict(m.split("=", 1) for m in (settings["model"] or "").split(",") if "=" in m))
+    merged["model"] = ",".join(f"{a}={m}" for a, m in sorted(models.items())) or None
     return merged
 
 
@@ -247,7 +282,7 @@ def run(args: argparse.Namespace) -> Path:
         "budget": int(args.budget),
         "seed": int(args.seed),
         "time_limit": float(args.time_limit),
-        "model": tasks[0].model if any(t.model for t in tasks) else None,
+        "model": _models_setting(tasks),
         "command": getattr(args, "command_line", None),
     }
     settings = check_resume(tasks, out, settings)
@@ -273,6 +308,12 @@ def run(args: argparse.Namespace) -> Path:
     print()
     print(table.read_text(), end="", flush=True)
     return out
+
+
+def _models_setting(tasks: list) -> str | None:
+    """The models of a benchmark as one string (``ARCH=SOURCE`` joined by commas), for resume checks."""
+    pairs = sorted({(planner_arch(t.planner), t.model) for t in tasks if t.model})
+    return ",".join(f"{a}={m}" for a, m in pairs) or None
 
 
 # ------------------------------------------------------------------ other commands
@@ -358,7 +399,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=1, help="runs per pair and planner (different seeds)")
     p.add_argument("--budget", type=int, default=10_000, help="tree nodes per run (default 10000)")
     p.add_argument("--planners", required=True, help="comma list, e.g. rrtstar,rrtstar-flow,birrtstar")
-    p.add_argument("--model", help="model for -flow/-cvae planners: directory, hub repo id or pretrained:2d|4d|6d")
+    p.add_argument(
+        "--model",
+        action="append",
+        metavar="[ARCH=]MODEL",
+        help="model for the -flow/-cvae/mpnet planners (repeatable): directory, hub repo id or pretrained:NAME; "
+        "default pretrained:<scenario> (flow) and pretrained:<scenario>-<arch>",
+    )
     p.add_argument("--out", required=True, help="benchmark directory (resumes the runs already there)")
     p.add_argument("--seed", type=int, default=0, help="scenes, pairs and run seeds (default 0)")
     p.add_argument("--workers", type=int, default=default_workers(), help="worker processes")

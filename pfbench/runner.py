@@ -105,6 +105,7 @@ def execute(task: Task, out: Path) -> dict:
         start=list(task.start),
         goal=list(task.goal),
         base=parse_planner(task.planner)[0],
+        model=task.model,
     )
     record = {"row": row, "curve": res.curve}
     write_text_atomic(out / "rows" / f"{task.run_id}.json", json.dumps(record, default=_json_default))
@@ -130,7 +131,7 @@ def make_tasks(
     seed: int = 0,
     envs: int | None = None,
     scenes: list[str] | None = None,
-    model: str | None = None,
+    model: str | dict[str, str] | None = None,
     rrd: bool = False,
     time_limit: float = 300.0,
 ) -> list[Task]:
@@ -141,9 +142,10 @@ def make_tasks(
         raise PFError(f"--budget must be >= 2 nodes, got {budget}")
     if not planners:
         raise PFError("--planners is empty")
+    models = model if isinstance(model, dict) else {p: model for p in planners if needs_model(p)}
     for p in planners:
         parse_planner(p)
-        if needs_model(p) and not model:
+        if needs_model(p) and not models.get(p):
             raise PFError(f"planner {p} needs --model (a directory, repo id or pretrained:{scenario})")
     tasks = []
     for spec in scene_specs(scenario, envs, seed, scenes):
@@ -153,7 +155,19 @@ def make_tasks(
                 rs = run_seed(seed, spec.index, i, r)
                 for p in planners:
                     tasks.append(
-                        Task(spec, i, r, p, rs, tuple(s.tolist()), tuple(g.tolist()), budget, model, rrd, time_limit)
+                        Task(
+                            spec,
+                            i,
+                            r,
+                            p,
+                            rs,
+                            tuple(s.tolist()),
+                            tuple(g.tolist()),
+                            budget,
+                            models.get(p),
+                            rrd,
+                            time_limit,
+                        )
                     )
     return tasks
 

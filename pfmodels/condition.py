@@ -99,6 +99,52 @@ class PointNetEncoder(nn.Module):
         return self.head(self.point_mlp(cloud).amax(dim=-2))
 
 
+class GridEncoder(nn.Module):
+    """Occupancy-grid encoder of ω: the cloud rasterised onto ``grid`` cells per axis, then a
+    small CNN (2-D maps) or 3-D CNN (6-D worlds) and a linear head.
+
+    Unlike PointNet's max-pooled global feature, the flattened feature map keeps *where* the
+    obstacles are, which the coupling networks need to move mass off them.
+    """
+
+    def __init__(self, workspace_dim: int, grid: int = 32, channels: tuple[int, ...] = (16, 32), features: int = 128):
+        super().__init__()
+        if workspace_dim not in (2, 3):
+            raise PFError(f"the grid encoder takes 2-D or 3-D clouds, not {workspace_dim}-D")
+        if grid < 4 or grid % 4:
+            raise PFError(f"grid size must be a multiple of 4 (>= 4), got {grid}")
+        conv, pool = (nn.Conv2d, nn.MaxPool2d) if workspace_dim == 2 else (nn.Conv3d, nn.MaxPool3d)
+        layers: list[nn.Module] = []
+        c = 1
+        for w in channels[:2]:
+            layers += [conv(c, w, 3, padding=1), nn.ReLU(), pool(2)]
+            c = w
+        layers += [conv(c, 16, 1), nn.ReLU(), nn.Flatten()]
+        self.net = nn.Sequential(*layers)
+        self.grid, self.workspace_dim = int(grid), int(workspace_dim)
+        self.head = nn.Linear(16 * (grid // 4) ** workspace_dim, features)
+        self.features = features
+
+    def rasterise(self, cloud: Tensor) -> Tensor:
+        """``(B, P, d)`` clouds in ``[-1, 1]`` -> ``(B, 1, G, ..)`` 0/1 occupancy."""
+        g, d = self.grid, self.workspace_dim
+        idx = ((cloud + 1.0) * (0.5 * g)).long().clamp_(0, g - 1)
+        flat = idx[..., 0]
+        for k in range(1, d):
+            flat = flat * g + idx[..., k]
+        occ = torch.zeros(cloud.shape[0], g**d, dtype=cloud.dtype, device=cloud.device)
+        occ.scatter_(1, flat, 1.0)
+        # axis 0 of the cloud is x: put it last so that images are (y, x) like the maps
+        return occ.view(cloud.shape[0], 1, *([g] * d)).transpose(2, 1 + d) if d == 2 else occ.view(-1, 1, g, g, g)
+
+    def forward(self, cloud: Tensor) -> Tensor:
+        """``(..., P, workspace_dim)`` normalised clouds -> ``(..., features)``."""
+        lead = cloud.shape[:-2]
+        flat = cloud.reshape(-1, *cloud.shape[-2:])
+        out = self.head(self.net(self.rasterise(flat)))
+        return out.reshape(*lead, self.features)
+
+
 class ConditionEncoder(nn.Module):
     """Builds the context vector ``[enc(ω), emb(q_init)·m_i, emb(q_target)·m_t, m_i, m_t]``."""
 
@@ -110,9 +156,16 @@ class ConditionEncoder(nn.Module):
         continuous: np.ndarray,
         widths: tuple[int, ...] = (64, 128),
         features: int = 64,
+        kind: str = "pointnet",
+        grid: int = 32,
     ) -> None:
         super().__init__()
-        self.cloud = PointNetEncoder(workspace_dim, widths, features)
+        if kind == "pointnet":
+            self.cloud: nn.Module = PointNetEncoder(workspace_dim, widths, features)
+        elif kind == "grid":
+            self.cloud = GridEncoder(workspace_dim, grid if workspace_dim == 2 else min(grid, 16), widths, features)
+        else:
+            raise PFError(f"unknown obstacle encoder {kind!r}: choose pointnet or grid")
         self.embed = ConfigEmbedding(low, high, continuous)
         self.features = features + 2 * self.embed.features + 2
 

@@ -286,6 +286,8 @@ class FlowModel(PlannerModel):
             "depth": 2,
             "coupling": "affine",
             "bins": 8,
+            "encoder": "pointnet",
+            "grid": 32,
             "encoder_widths": [64, 128],
             "encoder_features": 64,
             "p_drop_init": 0.25,
@@ -319,6 +321,8 @@ class FlowModel(PlannerModel):
             cont,
             tuple(hp["encoder_widths"]),
             int(hp["encoder_features"]),
+            kind=str(hp.get("encoder", "pointnet")),
+            grid=int(hp.get("grid", 32)),
         )
         ctx = self.encoder.features
         lin_idx = torch.as_tensor(np.nonzero(~cont)[0], dtype=torch.long)

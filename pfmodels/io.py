@@ -24,7 +24,8 @@ CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
 CARD_NAME = "README.md"
 PRETRAINED_DIR = Path(__file__).parent / "pretrained"
-PRETRAINED = ("2d", "4d", "6d")
+#: Shipped models: ``<scenario>`` is the flow, ``<scenario>-<arch>`` a baseline (``2d-cvae``, ``2d-mpnet``).
+PRETRAINED = tuple(f"{s}{a}" for s in ("2d", "4d", "6d") for a in ("", "-cvae", "-mpnet"))
 
 
 # ------------------------------------------------------------------ saving
@@ -173,7 +174,7 @@ def resolve(source: str | Path, revision: str | None = None) -> Path:
             raise PFError(f"unknown pretrained model {name!r}: choose one of {', '.join(PRETRAINED)}")
         path = PRETRAINED_DIR / name
         if not (path / CONFIG_NAME).is_file():
-            raise PFError(f"no pretrained model is shipped for scenario {name} in this installation")
+            raise PFError(f"no pretrained model {name} is shipped in this installation")
         return path
     path = Path(text).expanduser()
     if path.is_dir():

@@ -210,7 +210,7 @@ def test_run_flow_with_recordings(tmp_path, capsys, tiny_flow):
     line = next(ln for ln in table.splitlines() if ln.startswith("| `2d` | RRT* flow"))
     ratio = float(line.split("|")[5])
     assert ratio == pytest.approx(round(flow["samples"] / uni["samples"], 3), abs=1e-3)
-    assert json.loads((out / "benchmark.json").read_text())["model"] == str(tiny_flow)
+    assert json.loads((out / "benchmark.json").read_text())["model"] == f"flow={tiny_flow}"
     check_png(out / "fig_2d.png")
 
     # resuming the learned runs with another model is refused
@@ -218,7 +218,7 @@ def test_run_flow_with_recordings(tmp_path, capsys, tiny_flow):
     shutil.copytree(tiny_flow, other)
     argv = ["run", "--scenario", "2d", "--envs", "1", "--pairs", "1", "--budget", "300", "--seed", "3"]
     argv += ["--planners", "rrtstar-flow", "--model", str(other), "--out", str(out), "--workers", "1"]
-    assert "learned-sampler runs with --model" in fails(capsys, *argv)
+    assert "made with the model" in fails(capsys, *argv)
 
 
 # ------------------------------------------------------------------ user scene and problems files
@@ -280,7 +280,9 @@ def test_scene_and_problems_files(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ bad inputs
-def test_bad_inputs(tmp_path, capsys, tiny_flow):
+def test_bad_inputs(tmp_path, capsys, tiny_flow, monkeypatch):
+    import pfmodels.io
+
     out = tmp_path / "never"
     run = ["run", "--scenario", "2d", "--envs", "1", "--pairs", "1", "--budget", "100", "--out", str(out)]
     assert "unknown planner 'rrtstar-magic'" in fails(capsys, *run, "--planners", "rrtstar,rrtstar-magic")
@@ -288,7 +290,11 @@ def test_bad_inputs(tmp_path, capsys, tiny_flow):
     assert "--pairs must be >= 1" in fails(capsys, *run, "--pairs", "0", "--planners", "rrtstar")
     assert "--repeats must be >= 1" in fails(capsys, *run, "--planners", "rrtstar", "--repeats", "0")
     assert "--budget must be >= 2" in fails(capsys, *run, "--budget", "1", "--planners", "rrtstar")
-    assert "needs --model" in fails(capsys, *run, "--planners", "rrtstar,birrtstar-flow")
+    # a learned planner without --model uses the shipped default; none shipped -> one-line error
+    monkeypatch.setattr(pfmodels.io, "PRETRAINED_DIR", tmp_path / "no-pretrained")
+    assert "no pretrained model 2d is shipped" in fails(capsys, *run, "--planners", "rrtstar,birrtstar-flow")
+    assert "no pretrained model 2d-cvae is shipped" in fails(capsys, *run, "--planners", "rrtstar-cvae")
+    monkeypatch.undo()
     assert "listed twice" in fails(capsys, *run, "--planners", "rrtstar,rrtstar")
     assert "--planners is empty" in fails(capsys, *run, "--planners", " , ")
     assert "model folder not found" in fails(
@@ -342,7 +348,7 @@ def test_demo_without_shipped_model(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(pfmodels.io, "PRETRAINED_DIR", tmp_path / "no-pretrained")
     msg = fails(capsys, "demo", "--out", str(tmp_path / "demo"))
-    assert "pretrained:2d" in msg and "no pretrained model is shipped" in msg
+    assert "pretrained:2d" in msg and "no pretrained model 2d is shipped" in msg
     assert not (tmp_path / "demo").exists()
 
 

@@ -164,7 +164,7 @@ def test_sources_and_pretrained_names(saved, tmp_path, sc4) -> None:
             m = pfmodels.load(f"pretrained:{name}")
             assert m.config["dof"] == dof and m.config["scenario"] == name
         else:
-            with pytest.raises(PFError, match=f"no pretrained model is shipped for scenario {name}"):
+            with pytest.raises(PFError, match=f"no pretrained model {name} is shipped"):
                 pfmodels.load(f"pretrained:{name}")
 
 

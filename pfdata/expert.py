@@ -68,7 +68,7 @@ class ExpertConfig:
 
 #: Per-scenario defaults, tuned with ``benchmarks/bench_generate.py`` (see docs/datasets.md).
 DEFAULT_EXPERT: dict[str, ExpertConfig] = {
-    # 1,000 iterations of Informed RRT*: within 0.5 % of a 10,000-iteration run (docs/datasets.md)
+    # 1,000 iterations of Informed RRT*: mean cost 2 % above a 10x longer run (docs/datasets.md)
     "2d": ExpertConfig(planner="informedrrtstar", iterations=1000, time_limit=5.0, spacing=4.0),
     # informed samplers do not support the compound R² × SO(2)² space of the arm, and RRT*
     # leaves about half of the pairs unsolved there: bidirectional FMT* solves them all

@@ -52,6 +52,19 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _dataset_lines(config: dict[str, Any]) -> list[str]:
+    """The card's line saying how the training dataset was generated (when the config knows)."""
+    gen = config.get("data", {}).get("generator")
+    if not isinstance(gen, dict) or not {"scenario", "maps", "pairs", "seed"} <= set(gen):
+        return []
+    ex = gen.get("expert") or {}
+    expert = f"; expert {ex.get('planner')} ({ex.get('iterations')} iterations/samples)" if ex else ""
+    cmd = (
+        f"pfdata generate --scenario {gen['scenario']} --maps {gen['maps']} --pairs {gen['pairs']} --seed {gen['seed']}"
+    )
+    return [f"- dataset: `{cmd}`{expert}"]
+
+
 def render_card(config: dict[str, Any]) -> str:
     """The model card (Markdown with YAML front matter) of a config."""
     tr = config.get("training", {})
@@ -98,6 +111,7 @@ def render_card(config: dict[str, Any]) -> str:
         f"- command: `{tr.get('command') or 'pfmodels train (Python API)'}`",
         f"- data: `{data.get('source', '?')}`, fingerprint `{data.get('fingerprint', '?')}`, "
         f"{data.get('train_rows', '?')} train / {data.get('val_rows', '?')} val configurations",
+        *_dataset_lines(config),
         f"- epochs {tr.get('epochs', '?')}, batch size {tr.get('batch_size', '?')}, lr {tr.get('lr', '?')}, "
         f"seed {tr.get('seed', '?')}",
         "",

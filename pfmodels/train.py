@@ -130,6 +130,7 @@ def train(
         "fingerprint": data.fingerprint,
         "train_rows": n_train,
         "val_rows": n_val,
+        "generator": (dict(data.dataset.info).get("generator") if data.dataset is not None else None),
     }
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
     resume = {

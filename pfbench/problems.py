@@ -2,7 +2,8 @@
 
 Scene-seed convention (so that benchmark scenes are unseen by any model): generated benchmark
 scene ``k`` of ``--seed S`` uses ``generate_scene(name, BENCH_SCENE_BASE + S * 1000 + k)``,
-i.e. seeds >= 1,000,000, while dataset generation uses small seeds (0 .. a few thousand);
+i.e. seeds >= 1,000,000, while dataset scenes use 32-bit seeds hashed from (seed, scene id)
+(:func:`pfdata.generate.scene_seed`), equal to a benchmark seed only by a ~1e-9 chance each;
 ``k < 1000``. Pairs of scene ``k`` come from ``default_rng([S, k, PAIR_STREAM])``. Run seeds are
 ``run_seed(S, k, pair, repeat)``, shared by all planners (the same problems and the same
 uniform random stream for every planner).

@@ -375,9 +375,10 @@ def render_table(rows: list[dict], settings: dict[str, Any] | None = None) -> st
                 ]
             )
             if st["short"]:
+                why = "its neural planner found a path without the RRT* fall-back" if p == "mpnet" else "time limit"
                 notes.append(
                     f"`{s}` {p}: {st['short']} of {st['runs']} runs stopped before the node budget "
-                    "(time limit); their samples count only up to there."
+                    f"({why}); their samples count only up to there."
                 )
         lines += _table(
             [

@@ -54,6 +54,8 @@ RESULT_COLUMNS = (
     "wall_time_s",
     "sampling_time_s",
 )
+#: Every column the contract names for ``results.parquet``, in order (run identity, then the counters).
+CONTRACT_COLUMNS = ("run_id", "scenario", "scene", "pair", "repeat", "planner", "seed", *RESULT_COLUMNS)
 EXTRA_COLUMNS = ("other_samples", "proposal_time_s", "nonfinite", "uniform_share")
 
 

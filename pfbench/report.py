@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from pfbench.planners import CONTRACT_COLUMNS
 from pfdata.cliutil import atomic_path, write_text_atomic
 from pfdata.errors import PFError
 
@@ -48,26 +49,7 @@ PANELS = (
 #: A curve point is drawn where at least this share of a planner's runs contribute to it.
 MIN_SHARE = 0.5
 
-RESULT_COLUMNS = (
-    "run_id",
-    "scenario",
-    "scene",
-    "pair",
-    "repeat",
-    "planner",
-    "seed",
-    "success",
-    "nodes",
-    "samples",
-    "invalid_obstacles",
-    "invalid_connections",
-    "first_solution_time_s",
-    "first_solution_cost",
-    "first_solution_samples",
-    "final_cost",
-    "wall_time_s",
-    "sampling_time_s",
-)
+RESULT_COLUMNS = CONTRACT_COLUMNS
 CURVE_COLUMNS = ("run_id", "nodes", "time_s", "samples", "invalid_obstacles", "invalid_connections", "best_cost")
 
 

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from pfbench.planners import CONTRACT_COLUMNS
 from pfdata.errors import PFError
 from pfdata.view import (
     GOAL_COLOR,
@@ -57,25 +58,7 @@ TREE_COLORS = np.array([[60, 110, 220, 255], [160, 60, 200, 255]], dtype=np.uint
 BEST_COLOR = (250, 200, 0, 255)
 
 #: The result columns copied into ``run/result``.
-RESULT_FIELDS = (
-    "scenario",
-    "scene",
-    "pair",
-    "repeat",
-    "planner",
-    "seed",
-    "success",
-    "nodes",
-    "samples",
-    "invalid_obstacles",
-    "invalid_connections",
-    "first_solution_time_s",
-    "first_solution_cost",
-    "first_solution_samples",
-    "final_cost",
-    "wall_time_s",
-    "sampling_time_s",
-)
+RESULT_FIELDS = CONTRACT_COLUMNS[1:]
 
 
 # ------------------------------------------------------------------ checks

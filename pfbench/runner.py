@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from pfbench.planners import needs_model, parse_planner, run_planner
+from pfbench.planners import CONTRACT_COLUMNS, needs_model, parse_planner, run_planner
 from pfbench.problems import SceneSpec, pairs_for, run_seed, scene_specs
 from pfdata.cliutil import atomic_path, write_text_atomic
 from pfdata.errors import PFError
@@ -223,26 +223,7 @@ def collect(out: str | Path, run_ids: set[str] | None = None) -> tuple[Path, Pat
     for r in rows:
         for k in float_cols:
             r[k] = _float(r[k]) if r[k] is not None or k != "uniform_share" else math.nan
-    first = [
-        "run_id",
-        "scenario",
-        "scene",
-        "pair",
-        "repeat",
-        "planner",
-        "seed",
-        "success",
-        "nodes",
-        "samples",
-        "invalid_obstacles",
-        "invalid_connections",
-        "first_solution_time_s",
-        "first_solution_cost",
-        "first_solution_samples",
-        "final_cost",
-        "wall_time_s",
-        "sampling_time_s",
-    ]
+    first = list(CONTRACT_COLUMNS)
     cols = first + sorted(set().union(*rows) - set(first))
     table = pa.table({c: [r.get(c) for r in rows] for c in cols})
     table = table.set_column(

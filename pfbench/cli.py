@@ -141,8 +141,8 @@ def _check_models(models: dict[str, str], scenario) -> None:
 
 def build_tasks(args: argparse.Namespace, planners: list[str]) -> list:
     """The runs of ``pfbench run``: :func:`pfbench.runner.make_tasks`, or the ``--problems`` pairs."""
-    from pfbench.problems import run_seed, scene_specs
-    from pfbench.runner import Task, _scenario, make_tasks
+    from pfbench.problems import scene_specs
+    from pfbench.runner import _scenario, expand_tasks, make_tasks
 
     if args.scenes and args.envs is not None:
         raise PFError("give either --scenes FILE ... or --envs E, not both")
@@ -182,32 +182,17 @@ def build_tasks(args: argparse.Namespace, planners: list[str]) -> list:
             raise PFError(f"--pairs must be between 1 and the {len(pairs)} pairs of {args.problems}, got {args.pairs}")
         pairs = pairs[: args.pairs]
     _check_models(models, _scenario(specs[0]))
-    tasks = []
-    for spec in specs:
-        sc = _scenario(spec)
+
+    def checked_pairs(spec, sc):
+        out = []
         for i, (s, g) in enumerate(pairs):
             where = f"{args.problems} pair {i} on scene {spec.source}"
-            s = sc.check_configuration(s, f"{where}: start")
-            g = sc.check_configuration(g, f"{where}: goal")
-            for r in range(args.repeats):
-                rs = run_seed(args.seed, spec.index, i, r)
-                for p in planners:
-                    tasks.append(
-                        Task(
-                            spec,
-                            i,
-                            r,
-                            p,
-                            rs,
-                            tuple(s.tolist()),
-                            tuple(g.tolist()),
-                            args.budget,
-                            models.get(p),
-                            args.rrd,
-                            args.time_limit,
-                        )
-                    )
-    return tasks
+            out.append((sc.check_configuration(s, f"{where}: start"), sc.check_configuration(g, f"{where}: goal")))
+        return out
+
+    return expand_tasks(
+        specs, checked_pairs, planners, args.repeats, args.budget, args.seed, models, args.rrd, args.time_limit
+    )
 
 
 # ------------------------------------------------------------------ run: resuming safely

@@ -283,27 +283,16 @@ def plan_mpnet(
             result = pl.rrtstar(start, goal, budget, mute=False)
     rec.finish()
     wall = time.perf_counter() - t_wall
-    final_cost = path_length(scenario, result) if len(result) else math.inf
     streams = pl.streams
-    return PlanResult(
-        success=bool(len(result) > 0),
-        nodes=rec.nodes,
-        samples=rec.samples,
-        invalid_obstacles=rec.invalid_obstacles,
-        invalid_connections=rec.invalid_connections,
-        first_solution_time_s=rec.first_time,
-        first_solution_cost=rec.first_cost,
-        first_solution_samples=rec.first_samples,
-        final_cost=final_cost,
-        wall_time_s=wall,
-        sampling_time_s=net.time_s + sum(s.sampling_time for s in streams),
-        other_samples=rec.other,
+    return PlanResult.from_recorder(
+        rec,
+        scenario,
+        result,
+        wall,
+        net.time_s + sum(s.sampling_time for s in streams),
         proposal_time_s=net.time_s + sum(s.proposal_time for s in streams),
         nonfinite=int(net.nonfinite),
         uniform_share=math.nan,
-        path=result,
-        curve=rec.curve,
-        trace=rec.trace.finish() if rec.trace is not None else None,
         meta={
             "planner": "mpnet",
             "label": "MPNet",

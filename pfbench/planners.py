@@ -111,6 +111,38 @@ class PlanResult:
     trace: RunTrace | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
+    @classmethod
+    def from_recorder(
+        cls,
+        rec: RunRecorder,
+        scenario: Any,
+        path: np.ndarray,
+        wall_time_s: float,
+        sampling_time_s: float,
+        meta: dict[str, Any],
+        **extra: Any,
+    ) -> PlanResult:
+        """A finished run's result: counters and curve from ``rec``, success and cost from ``path``."""
+        return cls(
+            success=bool(len(path) > 0),
+            nodes=rec.nodes,
+            samples=rec.samples,
+            invalid_obstacles=rec.invalid_obstacles,
+            invalid_connections=rec.invalid_connections,
+            first_solution_time_s=rec.first_time,
+            first_solution_cost=rec.first_cost,
+            first_solution_samples=rec.first_samples,
+            final_cost=path_length(scenario, path) if len(path) else math.inf,
+            wall_time_s=wall_time_s,
+            sampling_time_s=sampling_time_s,
+            other_samples=rec.other,
+            path=path,
+            curve=rec.curve,
+            trace=rec.trace.finish() if rec.trace is not None else None,
+            meta=meta,
+            **extra,
+        )
+
     def row(self) -> dict[str, Any]:
         """The result columns as a flat dict (plus ``planner``, ``sampler``, ``seed``)."""
         out = {k: getattr(self, k) for k in RESULT_COLUMNS + EXTRA_COLUMNS}
@@ -219,27 +251,16 @@ def run_planner(
     wall = time.perf_counter() - t_wall
     if n_vertices != rec.nodes:
         raise RuntimeError(f"{name}: node count mismatch (planner {n_vertices}, counted {rec.nodes})")
-    final_cost = path_length(scenario, path) if len(path) else math.inf
     sampling = stream.sampling_time + (setup_s if sampler_name != "uniform" else 0.0)
-    return PlanResult(
-        success=bool(len(path) > 0),
-        nodes=rec.nodes,
-        samples=rec.samples,
-        invalid_obstacles=rec.invalid_obstacles,
-        invalid_connections=rec.invalid_connections,
-        first_solution_time_s=rec.first_time,
-        first_solution_cost=rec.first_cost,
-        first_solution_samples=rec.first_samples,
-        final_cost=final_cost,
-        wall_time_s=wall,
-        sampling_time_s=sampling,
-        other_samples=rec.other,
+    return PlanResult.from_recorder(
+        rec,
+        scenario,
+        path,
+        wall,
+        sampling,
         proposal_time_s=stream.proposal_time,
         nonfinite=int(getattr(sampler, "nonfinite", 0)),
         uniform_share=stream.uniform_share,
-        path=path,
-        curve=rec.curve,
-        trace=rec.trace.finish() if rec.trace is not None else None,
         meta={
             "planner": name,
             "label": label + ("" if sampler_name == "uniform" else f" {sampler_name}"),

@@ -147,28 +147,40 @@ def make_tasks(
         parse_planner(p)
         if needs_model(p) and not models.get(p):
             raise PFError(f"planner {p} needs --model (a directory, repo id or pretrained:{scenario})")
+    specs = scene_specs(scenario, envs, seed, scenes)
+    return expand_tasks(
+        specs,
+        lambda spec, sc: pairs_for(sc, seed, spec.index, pairs),
+        planners,
+        repeats,
+        budget,
+        seed,
+        models,
+        rrd,
+        time_limit,
+    )
+
+
+def expand_tasks(
+    specs: list[SceneSpec],
+    pairs_of: Callable[[SceneSpec, Any], list],
+    planners: list[str],
+    repeats: int,
+    budget: int,
+    seed: int,
+    models: dict[str, str],
+    rrd: bool,
+    time_limit: float,
+) -> list[Task]:
+    """One task per (scene, pair, repeat, planner); ``pairs_of(spec, scenario)`` gives a scene's pairs."""
     tasks = []
-    for spec in scene_specs(scenario, envs, seed, scenes):
+    for spec in specs:
         sc = _scenario(spec)
-        for i, (s, g) in enumerate(pairs_for(sc, seed, spec.index, pairs)):
+        for i, (s, g) in enumerate(pairs_of(spec, sc)):
+            s, g = tuple(np.asarray(s).tolist()), tuple(np.asarray(g).tolist())
             for r in range(repeats):
                 rs = run_seed(seed, spec.index, i, r)
-                for p in planners:
-                    tasks.append(
-                        Task(
-                            spec,
-                            i,
-                            r,
-                            p,
-                            rs,
-                            tuple(s.tolist()),
-                            tuple(g.tolist()),
-                            budget,
-                            models.get(p),
-                            rrd,
-                            time_limit,
-                        )
-                    )
+                tasks.extend(Task(spec, i, r, p, rs, s, g, budget, models.get(p), rrd, time_limit) for p in planners)
     return tasks
 
 

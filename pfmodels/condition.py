@@ -14,6 +14,7 @@ import torch
 from torch import Tensor, nn
 
 from pfdata.errors import PFError
+from pfmodels.heads import query_config
 
 #: The four conditioning modes of the sampler, with their (use q_init, use q_target) flags.
 CONDITIONS: dict[str, tuple[bool, bool]] = {
@@ -174,3 +175,11 @@ class ConditionEncoder(nn.Module):
         mi, mg = use_init.unsqueeze(-1), use_goal.unsqueeze(-1)
         parts = [cloud_code, self.embed(start) * mi, self.embed(goal) * mg, mi, mg]
         return torch.cat(parts, dim=-1)
+
+    def query(self, scenario: object, start: object, goal: object, condition: str, dof: int) -> Tensor:
+        """The context of one planning query (``condition`` says which of start/goal are used)."""
+        use_i, use_g = check_condition(condition)
+        s = query_config(start, dof, use_i, "start")
+        g = query_config(goal, dof, use_g, "goal")
+        code = self.cloud(torch.from_numpy(scenario_cloud(scenario)))
+        return self(code, s, g, torch.tensor(float(use_i)), torch.tensor(float(use_g)))

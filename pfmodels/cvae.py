@@ -34,8 +34,8 @@ from torch import Tensor
 
 from pfdata.errors import PFError
 from pfmodels.base import Batch, ConditionedSampler, PlannerModel
-from pfmodels.condition import ConditionEncoder, check_condition, scenario_cloud
-from pfmodels.heads import MLP, ConfigHead, check_space, query_config
+from pfmodels.condition import ConditionEncoder, check_condition
+from pfmodels.heads import MLP, ConfigHead, check_space
 from pfmodels.registry import register
 
 #: Clamp of the encoder's log-variance (numerical safety only).
@@ -154,14 +154,10 @@ class CVAESampler(ConditionedSampler):
     ) -> None:
         model.check_scenario(scenario)
         super().__init__(scenario, seed)
-        use_i, use_g = check_condition(condition)
         self.model = model
         self.condition = condition
-        s = query_config(start, model.dof, use_i, "start")
-        g = query_config(goal, model.dof, use_g, "goal")
         with torch.inference_mode():
-            code = model.encoder.cloud(torch.from_numpy(scenario_cloud(scenario)))
-            self.context = model.encoder(code, s, g, torch.tensor(float(use_i)), torch.tensor(float(use_g)))
+            self.context = model.encoder.query(scenario, start, goal, condition, model.dof)
             self._bias = model.decoder.first_bias(self.context, model.latent)
         self._gen = torch.Generator().manual_seed(int(seed))
 

@@ -50,7 +50,8 @@ from zuko.utils import unpack
 
 from pfdata.errors import PFError
 from pfmodels.base import DRAW_THREADS, Batch, ConditionedSampler, PlannerModel, intra_op_threads
-from pfmodels.condition import ConditionEncoder, check_condition, scenario_cloud
+from pfmodels.condition import ConditionEncoder, check_condition
+from pfmodels.heads import check_space
 from pfmodels.registry import register
 
 TWO_PI = 2.0 * np.pi
@@ -300,16 +301,9 @@ class FlowModel(PlannerModel):
     def __init__(self, config: dict[str, Any]) -> None:
         super().__init__(config)
         hp = self.hparams
-        low = np.asarray(config["bounds"][0], dtype=np.float64)
-        high = np.asarray(config["bounds"][1], dtype=np.float64)
-        cont = np.asarray(config["continuous"], dtype=bool)
-        dof = int(config["dof"])
-        if low.shape != (dof,) or high.shape != (dof,) or cont.shape != (dof,) or dof < 2:
-            raise PFError(f"flow config: bounds/continuous must have dof = {dof} (>= 2) entries")
-        if not np.all(high > low):
-            raise PFError("flow config: every upper bound must exceed its lower bound")
-        if cont.any() and not np.allclose(high[cont] - low[cont], TWO_PI, atol=1e-6):
-            raise PFError("flow config: continuous joints must span exactly 2π")
+        low, high, cont, dof = check_space(config, "flow")
+        if dof < 2:
+            raise PFError(f"flow config: a coupling flow needs dof >= 2, got {dof}")
         if hp["coupling"] not in ("affine", "spline"):
             raise PFError(f"flow config: coupling must be affine or spline, got {hp['coupling']!r}")
         self.dof, self.n_lin, self.n_circ = dof, int((~cont).sum()), int(cont.sum())
@@ -419,17 +413,6 @@ class FlowModel(PlannerModel):
         return FlowSampler(self, scenario, start, goal, condition, seed, threads=threads)
 
 
-def _query_config(q: np.ndarray | None, dof: int, used: bool, what: str) -> Tensor:
-    if q is None:
-        if used:
-            raise PFError(f"condition needs a {what} configuration")
-        return torch.zeros(dof)
-    arr = np.asarray(q, dtype=np.float64).reshape(-1)
-    if arr.shape[0] != dof or not np.all(np.isfinite(arr)):
-        raise PFError(f"{what} must be {dof} finite numbers, got {arr.tolist()}")
-    return torch.as_tensor(arr, dtype=torch.float32)
-
-
 class FlowSampler(ConditionedSampler):
     """Draws from Q(q | ω, q_init, q_target) for one query; context and biases computed once."""
 
@@ -445,14 +428,10 @@ class FlowSampler(ConditionedSampler):
     ) -> None:
         model.check_scenario(scenario)
         super().__init__(scenario, seed, threads=threads)
-        use_i, use_g = check_condition(condition)
         self.model = model
         self.condition = condition
-        s = _query_config(start, model.dof, use_i, "start")
-        g = _query_config(goal, model.dof, use_g, "goal")
         with torch.inference_mode(), intra_op_threads(self.threads):
-            code = model.encoder.cloud(torch.from_numpy(scenario_cloud(scenario)))
-            self.context = model.encoder(code, s, g, torch.tensor(float(use_i)), torch.tensor(float(use_g)))
+            self.context = model.encoder.query(scenario, start, goal, condition, model.dof)
             self._transform = model.latent_sampler(self.context)
         self._gen = torch.Generator().manual_seed(int(seed))
 

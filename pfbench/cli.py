@@ -206,6 +206,7 @@ def _same_q(a: Any, b: Any) -> bool:
 def check_resume(tasks: list, out: Path, settings: dict[str, Any]) -> dict[str, Any]:
     """Refuse to resume into ``out`` with other settings; returns the settings to record."""
     from pfbench.planners import needs_model
+    from pfbench.runner import model_digest_of
 
     done = [t for t in tasks if (out / "rows" / f"{t.run_id}.json").is_file()]
     old = {}
@@ -244,6 +245,11 @@ def check_resume(tasks: list, out: Path, settings: dict[str, Any]) -> dict[str, 
             raise PFError(
                 f"{out} holds run {t.run_id} made with the model {row['model']}, not {t.model}: use another --out"
             )
+        if needs_model(t.planner) and row.get("model_digest") not in (None, model_digest_of(t.model)):
+            raise PFError(
+                f"{out} holds run {t.run_id} made with other weights for {t.model} ({row['model_digest']}, now "
+                f"{model_digest_of(t.model)}): use another --out, or delete those rows to rerun them"
+            )
     merged = dict(old)
     merged.update({k: v for k, v in settings.items() if v is not None or k not in merged})
     models = dict(m.split("=", 1) for m in (old.get("model") or "").split(",") if "=" in m)
@@ -255,8 +261,9 @@ def check_resume(tasks: list, out: Path, settings: dict[str, Any]) -> dict[str, 
 def run(args: argparse.Namespace) -> Path:
     """``pfbench run``: plan every task not done yet, then collect and report. Returns DIR."""
     from pfbench import report
-    from pfbench.runner import collect, run_benchmark
+    from pfbench.runner import clear_cache, collect, run_benchmark
 
+    clear_cache()  # one benchmark command = one load of each model (what its rows' digests describe)
     planners = planner_list(args.planners)
     tasks = build_tasks(args, planners)
     out = Path(args.out)

@@ -126,7 +126,7 @@ class MPNetPlanner:
             if rec.trace is not None:
                 rec.trace.add_draws(x[None], np.array([INVALID_OBSTACLE], np.int8), rec.nodes, rec.now())
             return
-        rec.drawn(x[None], 0, 0, np.array([-1], np.int8) if rec.trace is not None else None)
+        rec.drawn(x[None], 0, np.array([-1], np.int8) if rec.trace is not None else None)
         if self.sc.edge_valid(pred, x):
             parent = self.node_of.get(tuple(pred), -1)
             self.node_of.setdefault(tuple(x), rec.nodes)
@@ -293,6 +293,8 @@ def plan_mpnet(
         proposal_time_s=net.time_s + sum(s.proposal_time for s in streams),
         nonfinite=int(net.nonfinite),
         uniform_share=math.nan,
+        budget=budget,
+        finished=fallback != "rrtstar",  # no RRT* loop ran: it ended on its own
         meta={
             "planner": "mpnet",
             "label": "MPNet",

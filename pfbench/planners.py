@@ -56,7 +56,18 @@ RESULT_COLUMNS = (
 )
 #: Every column the contract names for ``results.parquet``, in order (run identity, then the counters).
 CONTRACT_COLUMNS = ("run_id", "scenario", "scene", "pair", "repeat", "planner", "seed", *RESULT_COLUMNS)
-EXTRA_COLUMNS = ("other_samples", "proposal_time_s", "nonfinite", "uniform_share")
+EXTRA_COLUMNS = (
+    "other_samples",
+    "informed_rejections",
+    "proposal_time_s",
+    "nonfinite",
+    "uniform_share",
+    "stop_reason",
+)
+
+#: Why a run ended (column ``stop_reason``): the node budget was reached, the time limit ran out,
+#: or the planner finished on its own before either (MPNet once its neural planner has a path).
+STOP_REASONS = ("budget", "time_limit", "planner")
 
 
 def register_planner(name: str, fn: Callable[..., PlanResult]) -> None:
@@ -103,9 +114,11 @@ class PlanResult:
     wall_time_s: float
     sampling_time_s: float
     other_samples: int = 0
+    informed_rejections: int = 0
     proposal_time_s: float = 0.0
     nonfinite: int = 0
     uniform_share: float = math.nan
+    stop_reason: str = "budget"
     path: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     curve: list[dict] = field(default_factory=list)
     trace: RunTrace | None = None
@@ -120,9 +133,15 @@ class PlanResult:
         wall_time_s: float,
         sampling_time_s: float,
         meta: dict[str, Any],
+        budget: int,
+        finished: bool = False,
         **extra: Any,
     ) -> PlanResult:
-        """A finished run's result: counters and curve from ``rec``, success and cost from ``path``."""
+        """A finished run's result: counters and curve from ``rec``, success and cost from ``path``.
+
+        ``finished``: the planner ended on its own (before the ``budget`` and the time limit).
+        """
+        stop = "budget" if rec.nodes >= budget else "planner" if finished else "time_limit"
         return cls(
             success=bool(len(path) > 0),
             nodes=rec.nodes,
@@ -136,10 +155,12 @@ class PlanResult:
             wall_time_s=wall_time_s,
             sampling_time_s=sampling_time_s,
             other_samples=rec.other,
+            informed_rejections=rec.informed_rejections,
             path=path,
             curve=rec.curve,
             trace=rec.trace.finish() if rec.trace is not None else None,
             meta=meta,
+            stop_reason=stop,
             **extra,
         )
 
@@ -261,6 +282,7 @@ def run_planner(
         proposal_time_s=stream.proposal_time,
         nonfinite=int(getattr(sampler, "nonfinite", 0)),
         uniform_share=stream.uniform_share,
+        budget=budget,
         meta={
             "planner": name,
             "label": label + ("" if sampler_name == "uniform" else f" {sampler_name}"),

@@ -1,9 +1,12 @@
 """Counting a planner run the paper's way, shared by every planner.
 
-A :class:`RunRecorder` holds the counters of one run: ``samples`` (every configuration drawn),
-``invalid_obstacles`` (drawn configurations in collision), ``invalid_connections`` (free ones
-whose connection to the tree collides), ``other`` (free draws that added no node for another
-reason: rejected by the informed set, or skipped by the planner), ``nodes``; the best cost with
+A :class:`RunRecorder` holds the counters of one run: ``samples`` (every configuration drawn,
+i.e. handed to the collision checker: the paper's count), ``invalid_obstacles`` (drawn
+configurations in collision), ``invalid_connections`` (free ones whose connection to the tree
+collides), ``other`` (free draws that added no node for another reason, e.g. skipped by the
+planner), ``nodes``; ``informed_rejections`` (proposals a sampler threw away because they lay
+outside Informed RRT*'s informed set: part of drawing from the informed set, never collision
+checked, so not samples; reported beside them); the best cost with
 the first solution's time, cost and samples; the curve rows every :data:`CURVE_EVERY` nodes;
 and, when tracing, a :class:`~pfbench.trace.TraceBuilder`.
 
@@ -33,6 +36,7 @@ class RunRecorder:
         self.invalid_obstacles = 0
         self.invalid_connections = 0
         self.other = 0
+        self.informed_rejections = 0
         self.nodes = 0
         self.roots = 0
         self.extended = 0
@@ -48,12 +52,11 @@ class RunRecorder:
         return time.perf_counter() - self.t0
 
     # ----------------------------------------------------------------- draws
-    def drawn(self, Q: np.ndarray, n_obstacle: int, n_other: int, outcomes: np.ndarray | None) -> None:
-        """``len(Q)`` configurations consumed: all but the last were rejected (``n_obstacle`` in
-        collision, ``n_other`` outside the informed set), the last is pending."""
+    def drawn(self, Q: np.ndarray, n_obstacle: int, outcomes: np.ndarray | None) -> None:
+        """``len(Q)`` configurations consumed: all but the last were in collision
+        (``n_obstacle`` of them), the last is pending."""
         self.samples += len(Q)
         self.invalid_obstacles += n_obstacle
-        self.other += n_other
         self.pending = True
         if self.trace is not None:
             self.trace.add_draws(Q, outcomes, self.nodes, self.now())

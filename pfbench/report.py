@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -266,6 +266,15 @@ def comparisons(rows: list[dict]) -> list[dict[str, Any]]:
     return out
 
 
+#: How the notes under a table explain runs that stopped before the node budget.
+STOP_WHY = {
+    "time_limit": "at the time limit",
+    "planner": "when the planner finished on its own (MPNet: its neural planner found a path)",
+    "budget": "at the budget",
+    "unrecorded": "for a reason the run did not record",
+}
+
+
 def planner_stats(rs: list[dict]) -> dict[str, Any]:
     """The per-planner statistics of one scenario's table."""
     samples = _arr(rs, "samples")
@@ -278,10 +287,14 @@ def planner_stats(rs: list[dict]) -> dict[str, Any]:
         "runs": len(rs),
         "solved": int(solved.sum()),
         "short": int((nodes < budget).sum()),
+        "stops": Counter(
+            str(r.get("stop_reason") or "unrecorded") for r, n, b in zip(rs, nodes, budget, strict=True) if n < b
+        ),
         "samples": mean_std(samples),
         "invalid_obstacles": float(_arr(rs, "invalid_obstacles").mean()),
         "invalid_connections": float(_arr(rs, "invalid_connections").mean()),
         "other": float(np.mean([float(r.get("other_samples") or 0) for r in rs])),
+        "informed_rejections": float(np.mean([float(r.get("informed_rejections") or 0) for r in rs])),
         "first_time": _median(_arr(rs, "first_solution_time_s")),
         "first_samples": _median(_arr(rs, "first_solution_samples")[np.isfinite(first_cost)]),
         "first_cost": _median(first_cost[np.isfinite(first_cost)]),
@@ -321,8 +334,10 @@ def render_table(rows: list[dict], settings: dict[str, Any] | None = None) -> st
         "",
         "`samples` counts every configuration the planner drew: those that added a node, those in "
         "collision (invalid obstacles), free ones whose connection collided (invalid connections) and "
-        "free ones that added no node for another reason (`other`: outside the informed set, or a "
-        "repeated configuration).",
+        "free ones that added no node for another reason (`other`: a repeated configuration). Each "
+        "went to the collision checker (the paper's count). Informed RRT*'s proposals outside the "
+        "informed set are rejected inside the sampler before any check and reported apart "
+        "(`informed rejections`).",
         "",
     ]
     body = []
@@ -348,6 +363,7 @@ def render_table(rows: list[dict], settings: dict[str, Any] | None = None) -> st
                     _count(st["invalid_obstacles"]),
                     _count(st["invalid_connections"]),
                     _count(st["other"]),
+                    _count(st["informed_rejections"]),
                     _secs(st["first_time"]),
                     _count(st["first_samples"]),
                     _num(st["first_cost"]),
@@ -357,7 +373,7 @@ def render_table(rows: list[dict], settings: dict[str, Any] | None = None) -> st
                 ]
             )
             if st["short"]:
-                why = "its neural planner found a path without the RRT* fall-back" if p == "mpnet" else "time limit"
+                why = ", ".join(f"{n} {STOP_WHY[r]}" for r, n in sorted(st["stops"].items()))
                 notes.append(
                     f"`{s}` {p}: {st['short']} of {st['runs']} runs stopped before the node budget "
                     f"({why}); their samples count only up to there."
@@ -371,6 +387,7 @@ def render_table(rows: list[dict], settings: dict[str, Any] | None = None) -> st
                 "invalid obstacles μ",
                 "invalid connections μ",
                 "other μ",
+                "informed rejections μ",
                 "median first-solution time",
                 "median first-solution samples",
                 "median first-solution cost",

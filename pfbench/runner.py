@@ -49,6 +49,11 @@ class Task:
 _CACHE: dict[Any, Any] = {}
 
 
+def clear_cache() -> None:
+    """Forget the scenarios and models loaded so far (a model folder may have changed since)."""
+    _CACHE.clear()
+
+
 def _scenario(spec: SceneSpec):
     key = ("scene", spec)
     if key not in _CACHE:
@@ -65,6 +70,16 @@ def _model(source: str):
     return _CACHE[key]
 
 
+def model_digest_of(source: str) -> str:
+    """The content digest of the model ``source`` names now (loaded once per process)."""
+    key = ("digest", source)
+    if key not in _CACHE:
+        from pfmodels.io import model_digest
+
+        _CACHE[key] = model_digest(_model(source))
+    return _CACHE[key]
+
+
 def _worker_init() -> None:
     try:
         import torch
@@ -78,6 +93,9 @@ def execute(task: Task, out: Path) -> dict:
     """Run one task, store its row (and .rrd) atomically, return the row."""
     sc = _scenario(task.spec)
     model = _model(task.model) if (task.model and needs_model(task.planner)) else None
+    if model is not None and ("warm", task.model) not in _CACHE:  # once per process, before any timing
+        model.warm_up(sc, np.array(task.start), np.array(task.goal))
+        _CACHE["warm", task.model] = True
     res = run_planner(
         task.planner,
         sc,
@@ -106,6 +124,7 @@ def execute(task: Task, out: Path) -> dict:
         goal=list(task.goal),
         base=parse_planner(task.planner)[0],
         model=task.model,
+        model_digest=model_digest_of(task.model) if model is not None else None,
     )
     record = {"row": row, "curve": res.curve}
     write_text_atomic(out / "rows" / f"{task.run_id}.json", json.dumps(record, default=_json_default))

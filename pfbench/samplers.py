@@ -19,7 +19,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from pfbench.recorder import RunRecorder
-from pfbench.trace import INVALID_OBSTACLE, OTHER
+from pfbench.trace import INVALID_OBSTACLE
 
 #: Probability of a uniform draw in a learned sampler (the paper's ε, the same for every model).
 EPSILON = 0.1
@@ -152,15 +152,28 @@ def _base_distance():
     return Scenario.distance
 
 
+#: Trace outcomes of a consumed run of draws: in collision, then the pending one (a view is taken
+#: per call; the trace copies it).
+_PENDING_AFTER_OBSTACLES = np.append(np.full(BATCH + PHS_BATCH, INVALID_OBSTACLE, np.int8), np.int8(-1))
+
+
+def _pending_after_obstacles(n: int) -> np.ndarray:
+    """``n`` trace outcomes: ``n - 1`` invalid obstacles, then the pending draw (-1)."""
+    if n <= len(_PENDING_AFTER_OBSTACLES):
+        return _PENDING_AFTER_OBSTACLES[len(_PENDING_AFTER_OBSTACLES) - n :]
+    return np.append(np.full(n - 1, INVALID_OBSTACLE, np.int8), np.int8(-1))
+
+
 class ProposalStream:
     """The planner's supply of free configurations, one per call of :meth:`next`.
 
     Draws batches from ``sampler`` (``FIRST_BATCH`` then ``BATCH``), checks each batch with one
     ``scenario.is_valid`` call, and hands out the free ones in order. Every configuration handed
     over or skipped is counted in ``recorder``: skipped ones as invalid obstacles (in collision)
-    or ``other`` (outside the informed set); the one handed over stays pending until the planner
-    resolves it. Configurations of a batch that are never reached are not counted (an unbatched
-    planner would not have checked them). With ``goal_bias`` > 0 the goal itself is handed over
+    or informed rejections (outside the informed set: not samples, see
+    :mod:`pfbench.recorder`); the one handed over stays pending until the planner resolves it.
+    Configurations of a batch that are never reached are not counted (an unbatched planner
+    would not have checked them). With ``goal_bias`` > 0 the goal itself is handed over
     with that probability while :attr:`goal_active` (OMPL's usual goal bias, stopped once the
     goal is in the tree, as OMPL does for one goal state).
 
@@ -250,18 +263,18 @@ class ProposalStream:
             self._mask(self._k)
 
     def _consume(self, j: int) -> None:
-        """Hand over ``Q[j]``, skipping ``Q[k:j]``; count them."""
+        """Hand over ``Q[j]``, skipping ``Q[k:j]``; count them (proposals outside the informed
+        set as informed rejections, the others as drawn samples)."""
         k = self._k
         n_obs = int(self._obs_cum[j] - self._obs_cum[k])
         n_out = int(self._out_cum[j] - self._out_cum[k])
-        outcomes = None
-        if self.rec.trace is not None:
-            outcomes = np.where(self._inside[k : j + 1], INVALID_OBSTACLE, OTHER).astype(np.int8)
-            outcomes[-1] = -1
+        drawn = self._Q[k : j + 1][self._inside[k : j + 1]] if n_out else self._Q[k : j + 1]
+        outcomes = _pending_after_obstacles(len(drawn)) if self.rec.trace is not None else None
         if self._uni_cum is not None:
             self.uniform_drawn += int(self._uni_cum[j + 1] - self._uni_cum[k])
             self.mixture_drawn += j + 1 - k
-        self.rec.drawn(self._Q[k : j + 1], n_obs, n_out, outcomes)
+        self.rec.informed_rejections += n_out
+        self.rec.drawn(drawn, n_obs, outcomes)
         self._k = j + 1
 
     def _skip_rest(self) -> None:
@@ -275,12 +288,12 @@ class ProposalStream:
             self.uniform_drawn += int(self._uni_cum[n] - self._uni_cum[k])
             self.mixture_drawn += n - k
         rec = self.rec
-        rec.samples += n - k
+        rec.samples += n - k - n_out
         rec.invalid_obstacles += n_obs
-        rec.other += n_out
-        if rec.trace is not None:
-            outcomes = np.where(self._inside[k:n], INVALID_OBSTACLE, OTHER).astype(np.int8)
-            rec.trace.add_draws(self._Q[k:n], outcomes, rec.nodes, rec.now())
+        rec.informed_rejections += n_out
+        if rec.trace is not None and n - k - n_out:
+            drawn = self._Q[k:n][self._inside[k:n]]
+            rec.trace.add_draws(drawn, np.full(len(drawn), INVALID_OBSTACLE, np.int8), rec.nodes, rec.now())
         self._k = n
 
     # ------------------------------------------------------------------ next
@@ -288,7 +301,7 @@ class ProposalStream:
         """The next free configuration (pending in the recorder until the planner resolves it)."""
         t = time.perf_counter()
         if self.goal_active and self.rng.random() < self.goal_bias:
-            self.rec.drawn(self.goal[None], 0, 0, np.array([-1], np.int8) if self.rec.trace is not None else None)
+            self.rec.drawn(self.goal[None], 0, np.array([-1], np.int8) if self.rec.trace is not None else None)
             self.proposal_time += time.perf_counter() - t
             return self.goal
         while self._p >= len(self._ok):

@@ -37,8 +37,9 @@ class TraceBuilder:
         self.dof = dof
         self._draws: list[np.ndarray] = []
         self._outcome: list[np.ndarray] = []
-        self._draw_nodes: list[np.ndarray] = []
-        self._draw_time: list[np.ndarray] = []
+        self._draw_n: list[int] = []  # draws per call, with the node count and time of the call
+        self._draw_nodes: list[int] = []
+        self._draw_time: list[float] = []
         self._nodes: list[tuple] = []
         self._parents: list[int] = []
         self._tree: list[int] = []
@@ -46,12 +47,16 @@ class TraceBuilder:
         self.best: list[tuple[int, int, float, float, np.ndarray]] = []
 
     def add_draws(self, Q: np.ndarray, outcome: np.ndarray, nodes: int, t: float) -> None:
-        """Append drawn configurations (the last one may carry outcome -1 = pending)."""
-        n = len(Q)
-        self._draws.append(np.array(Q, dtype=np.float64).reshape(n, self.dof))
-        self._outcome.append(np.asarray(outcome, dtype=np.int8).copy())
-        self._draw_nodes.append(np.full(n, nodes, dtype=np.int32))
-        self._draw_time.append(np.full(n, t, dtype=np.float64))
+        """Append drawn configurations (the last one may carry outcome -1 = pending).
+
+        ``Q`` is kept as given when it is float64 (callers hand over rows they never change);
+        ``outcome`` is copied. Per call only these two arrays are stored (this runs once per
+        draw, so it must stay cheap: it is most of the ``--rrd`` overhead)."""
+        self._draws.append(np.asarray(Q, dtype=np.float64))
+        self._outcome.append(np.array(outcome, dtype=np.int8))
+        self._draw_n.append(len(Q))
+        self._draw_nodes.append(nodes)
+        self._draw_time.append(t)
 
     def resolve(self, outcome: int) -> None:
         """Set the outcome of the last (pending) draw."""
@@ -73,10 +78,10 @@ class TraceBuilder:
         cat = np.concatenate
         d = self.dof
         return RunTrace(
-            draws=cat(self._draws) if self._draws else np.zeros((0, d)),
+            draws=cat(self._draws).reshape(-1, d) if self._draws else np.zeros((0, d)),
             outcome=cat(self._outcome) if self._outcome else np.zeros(0, np.int8),
-            draw_nodes=cat(self._draw_nodes) if self._draw_nodes else np.zeros(0, np.int32),
-            draw_time=cat(self._draw_time) if self._draw_time else np.zeros(0),
+            draw_nodes=np.repeat(np.array(self._draw_nodes, dtype=np.int32), self._draw_n),
+            draw_time=np.repeat(np.array(self._draw_time, dtype=np.float64), self._draw_n),
             nodes=np.array(self._nodes, dtype=np.float64).reshape(-1, d),
             parents=np.array(self._parents, dtype=np.int32),
             tree=np.array(self._tree, dtype=np.int8),

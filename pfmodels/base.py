@@ -154,6 +154,11 @@ class PlannerModel(nn.Module, ABC):
     ) -> ConditionedSampler:
         """A :class:`ConditionedSampler` for one query (condition encoded once)."""
 
+    def warm_up(self, scenario: Any, start: np.ndarray, goal: np.ndarray) -> None:
+        """Run the model once on a query so that a process's first timed use does not pay torch's
+        one-off start-up (~1 s for the first draw in a fresh process)."""
+        self.sampler(scenario, start, goal, condition="all", seed=0).draw(16)
+
     # ------------------------------------------------------------------ files
     def save(self, directory: str | Path, card: dict[str, Any] | None = None) -> Path:
         """Write ``config.json``, ``model.safetensors`` and ``README.md`` into ``directory``."""

@@ -173,7 +173,14 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--arch", default="flow", help="architecture: flow (default), cvae (CVAE sampler) or mpnet (MPNet networks)"
     )
-    p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyper-parameters, e.g. blocks=8")
+    p.add_argument(
+        "--hp",
+        action="extend",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="hyper-parameters (repeatable), e.g. blocks=8",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.add_argument(
         "--threads", type=int, default=None, help="torch intra-op threads (default: torch's; 1 on a busy machine)"

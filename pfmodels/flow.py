@@ -34,25 +34,24 @@ import numpy as np
 import torch
 from scipy.special import expit
 from torch import Tensor, nn
-from torch.distributions import Transform, constraints
+from torch.distributions import AffineTransform, Transform, constraints
 from zuko.distributions import BoxUniform, DiagNormal, Joint
 from zuko.flows.coupling import GeneralCouplingTransform
 from zuko.lazy import Flow, UnconditionalDistribution, UnconditionalTransform
 from zuko.transforms import (
-    CircularShiftTransform,
     ComposedTransform,
-    CouplingTransform,
     DependentTransform,
     MonotonicAffineTransform,
-    MonotonicRQSTransform,
 )
 from zuko.utils import unpack
 
 from pfdata.errors import PFError
 from pfmodels.base import DRAW_THREADS, Batch, ConditionedSampler, PlannerModel, intra_op_threads
-from pfmodels.condition import ConditionEncoder, check_condition
+from pfmodels.condition import ConditionEncoder, check_condition, scenario_cloud
 from pfmodels.heads import check_space
+from pfmodels.local import ColumnCoupling
 from pfmodels.registry import register
+from pfmodels.transforms import CircularRQSTransform, FastCouplingTransform, FastRQSTransform
 
 TWO_PI = 2.0 * np.pi
 
@@ -93,48 +92,6 @@ class BoundsTransform(Transform):
         return ladj.sum(dim=-1)
 
 
-class FastRQSTransform(MonotonicRQSTransform):
-    """zuko's monotonic rational-quadratic spline, parameterised exactly as zuko does it, from the
-    packed hyper-network output ``[widths (K) | heights (K) | derivatives (K - 1)]`` (the order
-    of zuko's ``unpack``), with fewer and cheaper tensor operations: one soft clamp and one
-    ``exp`` over the packed tensor, and the padded cumulative sums of both softmaxes as one
-    matrix product. zuko's soft clamp bounds the logits (|x| < -log(slope)/2), so the softmax
-    needs no max subtraction. The spline itself (bins, forward, inverse, log-det) is zuko's.
-    """
-
-    def __init__(self, packed: Tensor, bins: int, bound: float = 5.0, slope: float = 1e-3) -> None:
-        Transform.__init__(self)
-        clamp, cumsum = _rqs_constants(int(bins), float(slope), packed.dtype, packed.device)
-        e = torch.exp(packed / (1.0 + packed.abs() * clamp))
-        knots = (e[..., : 2 * bins] @ cumsum).unflatten(-1, (2, bins + 1))  # [0, cumsum] per softmax
-        knots = knots * ((2.0 * bound) / knots[..., -1:]) - bound
-        self.horizontal, self.vertical = knots.unbind(-2)
-        self.derivatives = nn.functional.pad(e[..., 2 * bins :], (1, 1), value=1.0)  # exp(0) at the ends
-
-
-_RQS_CONSTANTS: dict[tuple, tuple[Tensor, Tensor]] = {}
-
-
-def _rqs_constants(bins: int, slope: float, dtype: torch.dtype, device: torch.device) -> tuple[Tensor, Tensor]:
-    """Soft-clamp factors of the packed parameters and the (2K, 2(K+1)) padded-cumsum matrix."""
-    key = (bins, slope, dtype, str(device))
-    if key not in _RQS_CONSTANTS:
-        ls = -float(np.log(slope))
-        f64 = torch.float64
-        clamp = torch.cat([torch.full((2 * bins,), 2.0 / ls, dtype=f64), torch.full((bins - 1,), 1.0 / ls, dtype=f64)])
-        tri = torch.triu(torch.ones(bins, bins + 1, dtype=f64), diagonal=1)  # column j sums the first j entries
-        cumsum = torch.block_diag(tri, tri)
-        _RQS_CONSTANTS[key] = (clamp.to(dtype=dtype, device=device), cumsum.to(dtype=dtype, device=device))
-    return _RQS_CONSTANTS[key]
-
-
-def CircularRQSTransform(packed: Tensor, bins: int, slope: float = 1e-3) -> Transform:  # noqa: N802 (zuko's name)
-    """zuko's circular spline (as in ``zuko.flows.spline``): half-turn shift, then an RQS on [-π, π]."""
-    return ComposedTransform(
-        CircularShiftTransform(bound=np.pi), FastRQSTransform(packed, bins, bound=np.pi, slope=slope)
-    )
-
-
 class ContextHyper(nn.Module):
     """Coupling hyper-network with the context's share of the first layer split out.
 
@@ -161,7 +118,8 @@ class ContextHyper(nn.Module):
         nn.init.zeros_(self.last.bias)
 
     def context_bias(self, c: Tensor) -> Tensor:
-        return self.first_c(c)
+        """``W_c·c + b`` (only the first ``context`` features of ``c`` are the block's context)."""
+        return self.first_c(c[..., : self.first_c.in_features])
 
     def forward(self, x_a: Tensor, bias: Tensor) -> Tensor:
         w = self.first_x.weight
@@ -173,30 +131,6 @@ class ContextHyper(nn.Module):
         for layer in self.hidden:
             h = torch.relu_(layer(h))
         return self.last(h)
-
-
-class FastCouplingTransform(CouplingTransform):
-    """zuko's :class:`~zuko.transforms.CouplingTransform` (same maths, same ``meta``) with cheaper
-    tensor plumbing: the halves are taken with ``index_select`` and put back with one
-    ``index_copy`` (``x_a`` passes through unchanged), instead of advanced indexing and two
-    index-puts into an empty tensor, which cost ~10x more on CPU for a (10⁴, dof) batch.
-    """
-
-    def split(self, x: Tensor) -> tuple[Tensor, Tensor]:
-        return x.index_select(-1, self.idx_a), x.index_select(-1, self.idx_b)
-
-    def _call(self, x: Tensor) -> Tensor:
-        x_a, x_b = self.split(x)
-        return x.index_copy(-1, self.idx_b, self.meta(x_a)(x_b))
-
-    def _inverse(self, y: Tensor) -> Tensor:
-        y_a, y_b = self.split(y)
-        return y.index_copy(-1, self.idx_b, self.meta(y_a).inv(y_b))
-
-    def call_and_ladj(self, x: Tensor) -> tuple[Tensor, Tensor]:
-        x_a, x_b = self.split(x)
-        y_b, ladj = self.meta(x_a).call_and_ladj(x_b)
-        return x.index_copy(-1, self.idx_b, y_b), ladj
 
 
 class ConditionalCoupling(GeneralCouplingTransform):
@@ -296,6 +230,13 @@ class FlowModel(PlannerModel):
             "prior_sigma": 1.0,
             "eps": 1e-6,
             "layout_seed": 0,
+            "local": False,
+            "local_grid": 32,
+            "local_bins": 32,
+            "local_hidden": 128,
+            "local_depth": 2,
+            "local_sigma": 0.8,
+            "local_context": False,
         }
 
     def __init__(self, config: dict[str, Any]) -> None:
@@ -348,19 +289,65 @@ class FlowModel(PlannerModel):
             torch.full((self.n_circ,), np.pi + 1e-5),
             buffer=True,
         )
-        self.flow = Flow([bounds, *blocks], base)
+        self.local = bool(hp.get("local", False))
+        if self.local:
+            # 2-D point robot: joint limits -> [-1, 1], the column block, then the logit.
+            if not (dof == 2 and self.n_circ == 0 and int(config["workspace_dim"]) == 2):
+                raise PFError("flow config: local=true needs a 2-D point robot (dof 2, 2-D workspace)")
+            unit = UnconditionalTransform(
+                AffineTransform,
+                torch.as_tensor(-2.0 * low / (high - low) - 1.0, dtype=torch.float32),
+                torch.as_tensor(2.0 / (high - low), dtype=torch.float32),
+                event_dim=1,
+                buffer=True,
+            )
+            column = ColumnCoupling(
+                ctx,
+                int(hp["local_grid"]),
+                int(hp["local_bins"]),
+                int(hp["local_hidden"]),
+                int(hp["local_depth"]),
+                float(hp["local_sigma"]),
+                bool(hp.get("local_context", False)),
+            )
+            logit = UnconditionalTransform(
+                BoundsTransform,
+                torch.full((dof,), -1.0),
+                torch.full((dof,), 2.0),
+                lin_idx,
+                circ_idx,
+                eps=float(hp["eps"]),
+                buffer=True,
+            )
+            self.flow = Flow([unit, column, logit, *blocks], base)
+        else:
+            self.flow = Flow([bounds, *blocks], base)
 
     @property
-    def blocks(self) -> list[ConditionalCoupling]:
-        """The coupling blocks, data side first (they live inside ``self.flow``)."""
-        return list(self.flow.transform.transforms)[1:]
+    def blocks(self) -> list[ConditionalCoupling | ColumnCoupling]:
+        """The coupling blocks with a hyper-network, data side first (inside ``self.flow``)."""
+        return [t for t in self.flow.transform.transforms if isinstance(t, (ConditionalCoupling, ColumnCoupling))]
+
+    @property
+    def context_features(self) -> int:
+        """Length of the flow's context vector (the density grid included when ``local``)."""
+        return self.encoder.features + (self.column.extra_context if self.local else 0)
+
+    @property
+    def column(self) -> ColumnCoupling | None:
+        """The local column block (``local=true``), else ``None``."""
+        return self.flow.transform.transforms[1] if self.local else None
 
     # ------------------------------------------------------------- condition
     def context(self, batch: Batch, clouds: Tensor, use_init: Tensor, use_goal: Tensor) -> Tensor:
         """Per-row context; each distinct scene's cloud in the batch is encoded once."""
         uniq, inv = torch.unique(batch["scene"], return_inverse=True)
         codes = self.encoder.cloud(clouds[uniq])[inv]
-        return self.encoder(codes, batch["start"], batch["goal"], use_init, use_goal)
+        context = self.encoder(codes, batch["start"], batch["goal"], use_init, use_goal)
+        if self.local:
+            dens = self.column.density(clouds[uniq]).flatten(-2)[inv]
+            context = torch.cat([context, dens], dim=-1)
+        return context
 
     def log_prob(self, q: Tensor, context: Tensor) -> Tensor:
         """log Q(q | context) in nats, ``(N,)``, in the units of the joint limits."""
@@ -381,9 +368,25 @@ class FlowModel(PlannerModel):
         return -self.log_prob(batch["q"], self.context(batch, clouds, mi, mg))
 
     # -------------------------------------------------------------- sampling
+    def query_context(self, scenario: Any, start: Any, goal: Any, condition: str) -> Tensor:
+        """The context of one planning query (1-D), with the density grid when ``local``."""
+        context = self.encoder.query(scenario, start, goal, condition, self.dof)
+        if self.local:
+            cloud = torch.from_numpy(scenario_cloud(scenario))
+            context = torch.cat([context, self.column.density(cloud).flatten()])
+        return context
+
     def latent_sampler(self, context: Tensor) -> Transform:
-        """Latent-to-bounded-latent transform of one query (block biases precomputed)."""
-        return ComposedTransform(*(b.with_bias(b.hyper.context_bias(context)) for b in self.blocks)).inv
+        """Base-to-sample-latent transform of one query (block biases, column table precomputed).
+
+        The sample latent is the logit latent (bounded joints first), or with ``local`` the
+        unit box ``[-1, 1]²``; :meth:`from_latent` maps it to configurations.
+        """
+        regular = [b.with_bias(b.hyper.context_bias(context)) for b in self.blocks if b is not self.column]
+        if self.local:
+            logit = self.flow.transform.transforms[2](context)
+            return ComposedTransform(self.column(context), logit, *regular).inv
+        return ComposedTransform(*regular).inv
 
     def base_sample(self, n: int, generator: torch.Generator) -> Tensor:
         """``n`` base draws (normal on bounded joints, uniform on the circle), reproducible."""
@@ -396,6 +399,8 @@ class FlowModel(PlannerModel):
     def from_latent(self, u: np.ndarray) -> np.ndarray:
         """Bounded latent (bounded joints first) → configurations, in float64."""
         u = np.asarray(u, dtype=np.float64)
+        if self.local:
+            return np.clip(self.low64 + self.span64 * (0.5 * (u + 1.0)), self.low64, self.low64 + self.span64)
         q = np.empty_like(u)
         q[:, ~self.cont] = self.low64[~self.cont] + self.span64[~self.cont] * expit(u[:, : self.n_lin])
         q[:, self.cont] = u[:, self.n_lin :] + self.low64[self.cont] + 0.5 * self.span64[self.cont]
@@ -431,7 +436,7 @@ class FlowSampler(ConditionedSampler):
         self.model = model
         self.condition = condition
         with torch.inference_mode(), intra_op_threads(self.threads):
-            self.context = model.encoder.query(scenario, start, goal, condition, model.dof)
+            self.context = model.query_context(scenario, start, goal, condition)
             self._transform = model.latent_sampler(self.context)
         self._gen = torch.Generator().manual_seed(int(seed))
 

@@ -179,6 +179,23 @@ def load_dir(directory: str | Path) -> Any:
     return model
 
 
+def model_digest(model: Any) -> str:
+    """A short content digest of a model: sha256 of its architecture, space and weights (16 hex).
+
+    Two models with the same digest sample identically; benchmarks record it per run so that a
+    resumed run notices when a model name (e.g. ``pretrained:2d``) now means other weights.
+    """
+    import hashlib
+
+    h = hashlib.sha256()
+    keep = {k: model.config[k] for k in ("arch", "dof", "bounds", "continuous", "hparams") if k in model.config}
+    h.update(json.dumps(keep, sort_keys=True).encode())
+    for name, t in sorted(model.state_dict().items()):
+        h.update(name.encode())
+        h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
 def resolve(source: str | Path, revision: str | None = None) -> Path:
     """The local folder of a model source (directory, ``pretrained:X``, or hub repo id)."""
     text = str(source)

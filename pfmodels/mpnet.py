@@ -187,6 +187,10 @@ class MPNetModel(PlannerModel):
     def sampler(self, scenario: Any, start: Any, goal: Any, condition: str = "all", seed: int = 0) -> Any:
         raise PFError("mpnet is a planner, not a sampler: use the pfbench planner 'mpnet'")
 
+    def warm_up(self, scenario: Any, start: np.ndarray, goal: np.ndarray) -> None:
+        """One prediction, so that a process's first timed plan does not pay torch's start-up."""
+        self.planner_net(scenario, seed=0).next(np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64))
+
     def planner_net(self, scenario: Any, seed: int = 0, use_dropout: bool = True) -> MPNetPredictor:
         """The planning network for one scene (ω encoded once), dropout on (MPNet), seeded."""
         return MPNetPredictor(self, scenario, seed, use_dropout)

@@ -207,6 +207,7 @@ def test_mpnet_trains_and_plans_neurally(mpnet):
         # pairs), with a near-straight path, long before the node budget
         assert res.meta["neural_success"] and res.meta["fallback"] == "none", res.meta
         assert 0 < res.meta["network_proposals"] == res.samples and res.nodes < 1500
+        assert res.stop_reason == "planner" and res.row()["stop_reason"] == "planner"
         assert res.final_cost < 1.7 * sc.distance(start, goal)
         assert res.first_solution_cost == res.final_cost
 
@@ -258,7 +259,7 @@ def test_mpnet_untrained_network_falls_back_to_rrtstar():
     assert res.meta["roots"] == 3  # start, goal, and the fall-back tree's root
     assert res.meta["network_proposals"] > 0 and res.meta["fallback_samples"] > 0
     assert res.samples == res.meta["network_proposals"] + res.meta["fallback_samples"]
-    assert res.nodes == 1500  # the fall-back runs to the node budget, like rrtstar
+    assert res.nodes == 1500 and res.stop_reason == "budget"  # the fall-back runs to the node budget, like rrtstar
     check_run(sc, res, start, goal, roots=3)
     assert res.path[:, 1].max() > 215  # around the wall, through the gap
     tr = res.trace

@@ -14,6 +14,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from PIL import Image
+from safetensors.torch import load_file, save_file
 
 from pfbench import cli
 
@@ -219,6 +220,18 @@ def test_run_flow_with_recordings(tmp_path, capsys, tiny_flow):
     argv = ["run", "--scenario", "2d", "--envs", "1", "--pairs", "1", "--budget", "300", "--seed", "3"]
     argv += ["--planners", "rrtstar-flow", "--model", str(other), "--out", str(out), "--workers", "1"]
     assert "made with the model" in fails(capsys, *argv)
+    # ... and so is resuming with the same model name that now holds other weights
+    out2 = tmp_path / "bench-digest"
+    argv = ["run", "--scenario", "2d", "--envs", "1", "--pairs", "1", "--budget", "300", "--seed", "3"]
+    argv += ["--planners", "rrtstar-flow", "--model", str(other), "--out", str(out2), "--workers", "1"]
+    assert cli.main(argv) == 0
+    assert results(out2)[0]["model_digest"]
+    weights = other / "model.safetensors"
+    tensors = load_file(str(weights))
+    name = sorted(tensors)[0]
+    tensors[name] = tensors[name] + 0.5
+    save_file(tensors, str(weights))
+    assert "made with other weights" in fails(capsys, *argv)
 
 
 # ------------------------------------------------------------------ user scene and problems files

@@ -31,7 +31,8 @@ from pfmodels.train import mean_nll, train
 torch.set_num_threads(1)
 
 TINY = {"blocks": 4, "hidden": 32, "encoder_widths": [32], "encoder_features": 16}
-CASES = [("2d", {}), ("4d", {}), ("4d", {"coupling": "spline"}), ("6d", {"blocks": 4})]
+LOCAL = {"local": True, "local_grid": 8, "local_bins": 6, "local_hidden": 16}
+CASES = [("2d", {}), ("2d", LOCAL), ("4d", {}), ("4d", {"coupling": "spline"}), ("6d", {"blocks": 4})]
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +72,7 @@ def in_bounds(sc, Q: np.ndarray) -> bool:
 def test_invertible_and_log_det_is_change_of_variables(scenarios, name, hp) -> None:
     sc = scenarios[name]
     model = random_flow(sc, hp)
-    ctx = torch.randn(model.encoder.features, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    ctx = torch.randn(model.context_features, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
     flow = model.flow(ctx)
     x = inside(sc, 6, seed=2)
     with torch.no_grad():
@@ -97,22 +98,27 @@ def test_invertible_and_log_det_is_change_of_variables(scenarios, name, hp) -> N
 def test_float32_round_trip_within_1e5(scenarios, name, hp) -> None:
     sc = scenarios[name]
     model = random_flow(sc, hp, scale=0.1, dtype=torch.float32)
-    flow = model.flow(torch.randn(model.encoder.features, generator=torch.Generator().manual_seed(3)))
+    flow = model.flow(torch.randn(model.context_features, generator=torch.Generator().manual_seed(3)))
     low, high = (torch.as_tensor(b, dtype=torch.float32) for b in sc.bounds)
     x = inside(sc, 2000, seed=4, dtype=torch.float32)
     with torch.no_grad():
         back = flow.transform.inv(flow.transform(x))
         assert float(((back - x) / (high - low)).abs().max()) < 1e-5
         z = flow.base.sample((2000,))
-        assert float((flow.transform(flow.transform.inv(z)) - z).abs().max()) < 1e-4
+        xz = flow.transform.inv(z)
+        # float32 cannot resolve draws within ~1e-5 of a limit (a limit is one float32 step of q away)
+        s = (xz - low) / (high - low)
+        ok = ((s > 1e-5) & (s < 1 - 1e-5)).all(-1)
+        assert ok.sum() >= 1900
+        assert float((flow.transform(xz[ok]) - z[ok]).abs().max()) < 1e-4
 
 
-@pytest.mark.parametrize("name", ["2d", "4d"])
-def test_density_integrates_to_one(scenarios, name) -> None:
+@pytest.mark.parametrize(("name", "hp"), [("2d", {}), ("2d", LOCAL), ("4d", {})])
+def test_density_integrates_to_one(scenarios, name, hp) -> None:
     """Monte Carlo ∫ Q(q) dq over the joint-limit box: the bounds' log-Jacobian is in the likelihood."""
     sc = scenarios[name]
-    model = random_flow(sc, scale=0.1)
-    flow = model.flow(torch.zeros(model.encoder.features, dtype=torch.float64))
+    model = random_flow(sc, hp, scale=0.1)
+    flow = model.flow(torch.zeros(model.context_features, dtype=torch.float64))
     x = inside(sc, 100_000, seed=5, margin=0.0)
     low, high = sc.bounds
     with torch.no_grad():
@@ -161,7 +167,7 @@ def test_plus_minus_pi_is_one_place(scenarios) -> None:
     model = random_flow(sc)
     assert sc.continuous.tolist() == [False, False, True, True]
     flow = model.flow(
-        torch.randn(model.encoder.features, generator=torch.Generator().manual_seed(7), dtype=torch.float64)
+        torch.randn(model.context_features, generator=torch.Generator().manual_seed(7), dtype=torch.float64)
     )
     q = inside(sc, 50, seed=8)
     with torch.no_grad():
@@ -182,10 +188,10 @@ def test_plus_minus_pi_is_one_place(scenarios) -> None:
 
 
 # --------------------------------------------------------------------------- sampling
-@pytest.mark.parametrize("name", ["2d", "4d", "6d"])
-def test_bounds_hold_on_samples_even_for_extreme_latents(scenarios, name, monkeypatch) -> None:
+@pytest.mark.parametrize(("name", "hp"), [("2d", {}), ("2d", LOCAL), ("4d", {}), ("6d", {})])
+def test_bounds_hold_on_samples_even_for_extreme_latents(scenarios, name, hp, monkeypatch) -> None:
     sc = scenarios[name]
-    model = random_flow(sc, scale=1.0, dtype=torch.float32)  # far from the identity
+    model = random_flow(sc, hp, scale=1.0, dtype=torch.float32)  # far from the identity
     a, g = pair(sc, np.random.default_rng(0))
     s = model.sampler(sc, a, g, condition="all", seed=0)
     assert in_bounds(sc, s.draw(4000))
@@ -228,10 +234,10 @@ def test_nonfinite_samples_replaced_by_uniform_and_counted(scenarios) -> None:
     assert s.nonfinite == 24 and s.drawn == 150
 
 
-@pytest.mark.parametrize("name", ["2d", "4d", "6d"])
-def test_partial_condition_sampling(scenarios, name) -> None:
+@pytest.mark.parametrize(("name", "hp"), [("2d", {}), ("2d", LOCAL), ("4d", {}), ("6d", {})])
+def test_partial_condition_sampling(scenarios, name, hp) -> None:
     sc = scenarios[name]
-    model = random_flow(sc, scale=0.2, dtype=torch.float32)
+    model = random_flow(sc, hp, scale=0.2, dtype=torch.float32)
     rng = np.random.default_rng(3)
     a, g = pair(sc, rng)
     a2, g2 = pair(sc, rng)
@@ -284,6 +290,56 @@ def test_draws_use_their_own_thread_count(scenarios, monkeypatch) -> None:
     assert in_bounds(sc, Q) and in_bounds(sc, Q2)
     with pytest.raises(PFError, match="threads must be >= 1"):
         model.sampler(sc, None, None, condition="none", threads=0)
+
+
+def test_column_block_query_table_is_the_training_function(scenarios) -> None:
+    """Sampling uses a per-query table of column splines; training evaluates rows: same density."""
+    sc = scenarios["2d"]
+    model = random_flow(sc, {**LOCAL, "local_grid": 16, "local_bins": 8}, scale=0.1, dtype=torch.float32)
+    a, g = pair(sc, np.random.default_rng(4))
+    with torch.no_grad():
+        ctx = model.query_context(sc, a, g, "all")
+        assert ctx.shape == (model.context_features,)
+        dens = ctx[model.encoder.features :].view(16, 16)
+        assert float(dens.min()) >= 0 and float(dens.mean()) == pytest.approx(1.0, rel=0.1)  # smoothed histogram
+        model = model.double()
+        ctx = ctx.double()
+        x = inside(sc, 3000, seed=8)
+        one = model.flow(ctx).log_prob(x)
+        rows = model.flow(ctx.expand(3000, -1)).log_prob(x)
+        assert torch.allclose(one, rows, rtol=1e-10, atol=1e-9)
+        # the column block depends on the density column at x: change the map there, and y's density moves
+        col = model.column
+        u = model.flow.transform.transforms[0](ctx)(x)
+        _, before = col(ctx).call_and_ladj(u)
+        ctx2 = ctx.clone()
+        ctx2[model.encoder.features :].view(16, 16)[5] += 3.0  # column 5 of 16 gets obstacle density
+        _, after = col(ctx2).call_and_ladj(u)
+        t = (u[:, 0] + 1) * 8 - 0.5
+        near = (t > 4) & (t < 6)
+        far = (t < 3) | (t > 7)
+        assert (after[near] - before[near]).abs().max() > 1e-3
+        assert torch.equal(after[far], before[far])
+
+
+def test_column_block_learns_to_avoid_obstacles(tmp_path) -> None:
+    """Trained on free-space configurations of real maps, the column block moves samples off obstacles
+    of an unseen map (the job it exists for); the same flow without it does not."""
+    from pfmodels.io import load_dir
+    from pfmodels.synthetic import free_space_data
+
+    data = free_space_data(scenes=10, per_scene=1500, seed=20)
+    free = {}
+    for name, hp in (("global", {}), ("local", {"local": True, "local_hidden": 32})):
+        torch.manual_seed(0)
+        out = tmp_path / name
+        hp = {**TINY, "blocks": 2, "p_drop_init": 1.0, "p_drop_goal": 1.0, **hp}
+        train(data, out, hparams=hp, epochs=6, batch_size=512, lr=3e-3, seed=0, progress=False, log=lambda s: None)
+        model = load_dir(out)
+        sc = data.scenario(9)  # the test scene
+        free[name] = float(np.mean(sc.is_valid(model.sampler(sc, None, None, condition="none").draw(4000))))
+    uniform = float(np.mean(sc.is_valid(sc.sample_uniform(np.random.default_rng(0), 4000))))
+    assert free["local"] > uniform + 0.04 and free["local"] > free["global"] + 0.04, (free, uniform)
 
 
 def test_model_for_another_dof_is_one_line_error(scenarios) -> None:

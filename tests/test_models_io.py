@@ -300,7 +300,7 @@ def dataset(tmp_path_factory) -> Path:
 def trained(dataset, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("model") / "flow2d"
     args = ["--data", str(dataset), "--out", str(out), "--epochs", "2", "--seed", "1", "--batch-size", "64"]
-    r = run("pfmodels.cli", "train", *args, "--no-progress", "--hp", *HP)
+    r = run("pfmodels.cli", "train", *args, "--no-progress", "--hp", *HP[:2], "--hp", *HP[2:])  # --hp repeats
     assert r.returncode == 0, r.stderr
     assert "best val NLL" in r.stdout
     return out
@@ -312,6 +312,7 @@ def test_cli_train(trained, dataset) -> None:
     assert [r["epoch"] for r in rows] == [1, 2] and all(np.isfinite(r["val_nll"]) for r in rows)
     cfg = json.loads((trained / CONFIG_NAME).read_text())
     assert cfg["scenario"] == "2d" and cfg["hparams"]["blocks"] == 2 and cfg["hparams"]["encoder_widths"] == [16]
+    assert cfg["hparams"]["hidden"] == 16 and cfg["hparams"]["encoder_features"] == 8  # both --hp flags count
     assert cfg["training"]["command"].startswith("pfmodels train --data") and "--epochs 2" in cfg["training"]["command"]
     info = json.loads((dataset / "meta" / "info.json").read_text())
     from pfmodels.data import fingerprint

@@ -99,8 +99,17 @@ def test_node_budget_is_exact(problems):
     for budget in (2, 3, 101, 777):
         for base in BASES:
             res = run_planner(base, sc, start, goal, budget=budget, seed=1)
-            assert res.nodes == budget, (base, budget)
+            assert res.nodes == budget and res.stop_reason == "budget", (base, budget)
             check_counters(res, roots=2 if base == "birrtstar" else 1)
+
+
+@pytest.mark.parametrize("base", BASES)
+def test_time_limit_stops_a_run_and_says_so(problems, base):
+    sc, start, goal = problems["4d"]
+    res = run_planner(base, sc, start, goal, budget=10**7, seed=1, time_limit=0.5)
+    assert res.stop_reason == "time_limit" and res.row()["stop_reason"] == "time_limit"
+    assert 1 < res.nodes < 10**7 and res.wall_time_s < 5.0
+    check_counters(res, roots=2 if base == "birrtstar" else 1)
 
 
 @pytest.mark.parametrize("base", BASES)
@@ -127,8 +136,12 @@ def test_trace_matches_counters(problems, base):
     assert counts[INVALID_OBSTACLE] == res.invalid_obstacles
     assert counts[INVALID_CONNECTION] == res.invalid_connections
     assert counts[OTHER] == res.other_samples
+    if base == "informedrrtstar":  # once solved, the line model's proposals outside the informed set
+        assert res.informed_rejections > 0, res.row()
+    else:
+        assert res.informed_rejections == 0
     assert not sc.is_valid(tr.draws[tr.outcome == INVALID_OBSTACLE]).any()
-    # other = outside the informed set (checked first, may collide) or skipped by the planner
+    # other = skipped by the planner; proposals outside the informed set are not draws (not traced)
     assert sc.is_valid(tr.draws[(tr.outcome == EXTENDED) | (tr.outcome == INVALID_CONNECTION)]).all()
     assert tr.nodes.shape == (res.nodes, 2) and len(tr.parents) == res.nodes
     np.testing.assert_allclose(tr.nodes[0], start)

@@ -111,7 +111,9 @@ def test_stream_informed_rejection_and_goal_bias(sc2):
         n_goal += bool(np.all(q == goal))
         assert iset.contains(q[None], cost)[0] or np.all(q == goal)
         rec.no_node()
-    assert rec.other >= 400 and rec.samples == rec.invalid_obstacles + rec.other
+    assert rec.other == 400 and rec.samples == rec.invalid_obstacles + rec.other
+    # proposals outside the informed set are thrown away by the sampler: counted apart, not samples
+    assert rec.informed_rejections > 0
     assert 5 <= n_goal <= 40
     stream.goal_active = False
     assert not any(np.all(stream.next() == goal) for _ in range(50))

@@ -248,6 +248,7 @@ def comparisons(rows: list[dict]) -> list[dict[str, Any]]:
                     "base": base,
                     "matched": len(keys),
                     "samples_ratio": _ratio(float(_arr(L, "samples").mean()), float(_arr(U, "samples").mean())),
+                    "samples_median_ratio": _ratio(_median(_arr(L, "samples")), _median(_arr(U, "samples"))),
                     "first_time_ratio": _ratio(
                         _median(_arr(L, "first_solution_time_s")), _median(_arr(U, "first_solution_time_s"))
                     ),
@@ -268,10 +269,10 @@ def comparisons(rows: list[dict]) -> list[dict[str, Any]]:
 
 #: How the notes under a table explain runs that stopped before the node budget.
 STOP_WHY = {
-    "time_limit": "at the time limit",
-    "planner": "when the planner finished on its own (MPNet: its neural planner found a path)",
-    "budget": "at the budget",
-    "unrecorded": "for a reason the run did not record",
+    "time_limit": "hit the time limit",
+    "planner": "ended on their own, e.g. MPNet once its neural planner has a path",
+    "budget": "reached the budget",
+    "unrecorded": "ended for a reason the run did not record",
 }
 
 
@@ -404,7 +405,8 @@ def render_table(rows: list[dict], settings: dict[str, Any] | None = None) -> st
             "## Learned vs uniform sampling (same scene, pair and repeat)",
             "",
             "Ratios learned ÷ uniform of the same base planner over the runs both did: samples = ratio of "
-            "means; first-solution time = ratio of medians (an unsolved run counts as never solved); "
+            "means (the paper's), and of medians (less swayed by a few long unsolved runs); "
+            "first-solution time = ratio of medians (an unsolved run counts as never solved); "
             "costs = ratio of medians over the runs both solved (n).",
             "",
         ]
@@ -415,6 +417,7 @@ def render_table(rows: list[dict], settings: dict[str, Any] | None = None) -> st
                 f"`{c['base']}`",
                 str(c["matched"]),
                 _ratio_s(c["samples_ratio"]),
+                _ratio_s(c["samples_median_ratio"]),
                 _ratio_s(c["first_time_ratio"]),
                 f"{_ratio_s(c['first_cost_ratio'])} (n={c['first_cost_pairs']})",
                 f"{_ratio_s(c['final_cost_ratio'])} (n={c['final_cost_pairs']})",
@@ -428,6 +431,7 @@ def render_table(rows: list[dict], settings: dict[str, Any] | None = None) -> st
                 "vs",
                 "runs",
                 "samples ratio",
+                "median samples ratio",
                 "median first-solution time ratio",
                 "median first-solution cost ratio",
                 "median final cost ratio",

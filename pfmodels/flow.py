@@ -237,6 +237,7 @@ class FlowModel(PlannerModel):
             "local_depth": 2,
             "local_sigma": 0.8,
             "local_context": False,
+            "local_steps": 4,
         }
 
     def __init__(self, config: dict[str, Any]) -> None:
@@ -309,6 +310,7 @@ class FlowModel(PlannerModel):
                 int(hp["local_depth"]),
                 float(hp["local_sigma"]),
                 bool(hp.get("local_context", False)),
+                int(hp.get("local_steps", 0)),
             )
             logit = UnconditionalTransform(
                 BoundsTransform,

@@ -120,9 +120,16 @@ class ColumnCoupling(LazyTransform):
         depth: int = 2,
         sigma: float = 0.8,
         use_context: bool = False,
+        steps: int = 0,
     ) -> None:
         super().__init__()
         self.context_features, self.grid, self.bins = int(context), int(grid), int(bins)
+        if steps < 0:
+            raise PFError(f"local_steps must be >= 0, got {steps}")
+        # steps > 0: the interpolation weight between two column centres is rounded to a multiple
+        # of 1/steps (in training too), so one query's splines are a (grid·(steps+1))-row table
+        # and a draw is one table row (no per-draw lerp); 0: exact interpolation
+        self.steps = int(steps)
         self.density = CloudDensity(grid, sigma)
         # without the query context the block sees ω only through the column: it cannot
         # memorise training maps, only learn how occupancy shapes the column's density
@@ -146,6 +153,8 @@ class ColumnCoupling(LazyTransform):
         t = torch.nan_to_num((x[..., 0] + 1.0) * (0.5 * self.grid) - 0.5)  # a NaN row stays NaN in y
         i0 = t.floor().clamp(0, self.grid - 1)
         w = (t - i0).clamp(0.0, 1.0).unsqueeze(-1)
+        if self.steps:
+            w = torch.round(w * self.steps) / self.steps
         i0 = i0.long()
         return i0, (i0 + 1).clamp_(max=self.grid - 1), w
 
@@ -157,6 +166,8 @@ class ColumnCoupling(LazyTransform):
 
     def _meta_table(self, table: Tensor, x_a: Tensor) -> Transform:
         i0, i1, w = self._lerp_index(x_a)
+        if self.steps:  # ``table`` holds every (column, step) spline: one row per draw
+            return self._spline(table[i0 * (self.steps + 1) + torch.round(w[..., 0] * self.steps).long()])
         return self._spline(torch.lerp(table[i0], table[i1], w.unsqueeze(-1)))
 
     def _meta_rows(self, dens: Tensor, bias: Tensor, x_a: Tensor) -> Transform:
@@ -173,5 +184,9 @@ class ColumnCoupling(LazyTransform):
         dens = c[..., k:].unflatten(-1, (g, g))
         if c.dim() == 1:  # one query: the spline parameters of every column, once
             table = self._knots(self.hyper(self.column_features(dens, torch.arange(g, device=c.device)), bias))
+            if self.steps:
+                w = torch.arange(self.steps + 1, dtype=table.dtype, device=c.device) / self.steps
+                nxt = table[torch.arange(1, g + 1, device=c.device).clamp_(max=g - 1)]
+                table = torch.lerp(table[:, None], nxt[:, None], w[None, :, None, None]).flatten(0, 1)
             return FastCouplingTransform(partial(self._meta_table, table), self.mask)
         return FastCouplingTransform(partial(self._meta_rows, dens, bias), self.mask)

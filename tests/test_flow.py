@@ -32,7 +32,15 @@ torch.set_num_threads(1)
 
 TINY = {"blocks": 4, "hidden": 32, "encoder_widths": [32], "encoder_features": 16}
 LOCAL = {"local": True, "local_grid": 8, "local_bins": 6, "local_hidden": 16}
-CASES = [("2d", {}), ("2d", LOCAL), ("4d", {}), ("4d", {"coupling": "spline"}), ("6d", {"blocks": 4})]
+LOCAL_EXACT = {**LOCAL, "local_steps": 0}  # exact interpolation between columns
+CASES = [
+    ("2d", {}),
+    ("2d", LOCAL),
+    ("2d", LOCAL_EXACT),
+    ("4d", {}),
+    ("4d", {"coupling": "spline"}),
+    ("6d", {"blocks": 4}),
+]
 
 
 @pytest.fixture(scope="module")
@@ -292,10 +300,12 @@ def test_draws_use_their_own_thread_count(scenarios, monkeypatch) -> None:
         model.sampler(sc, None, None, condition="none", threads=0)
 
 
-def test_column_block_query_table_is_the_training_function(scenarios) -> None:
+@pytest.mark.parametrize("steps", [0, 4])
+def test_column_block_query_table_is_the_training_function(scenarios, steps) -> None:
     """Sampling uses a per-query table of column splines; training evaluates rows: same density."""
     sc = scenarios["2d"]
-    model = random_flow(sc, {**LOCAL, "local_grid": 16, "local_bins": 8}, scale=0.1, dtype=torch.float32)
+    hp = {**LOCAL, "local_grid": 16, "local_bins": 8, "local_steps": steps}
+    model = random_flow(sc, hp, scale=0.1, dtype=torch.float32)
     a, g = pair(sc, np.random.default_rng(4))
     with torch.no_grad():
         ctx = model.query_context(sc, a, g, "all")

@@ -65,10 +65,6 @@ EXTRA_COLUMNS = (
     "stop_reason",
 )
 
-#: Why a run ended (column ``stop_reason``): the node budget was reached, the time limit ran out,
-#: or the planner finished on its own before either (MPNet once its neural planner has a path).
-STOP_REASONS = ("budget", "time_limit", "planner")
-
 
 def register_planner(name: str, fn: Callable[..., PlanResult]) -> None:
     """Register a whole planner (e.g. ``mpnet``) under ``name``."""
@@ -118,6 +114,8 @@ class PlanResult:
     proposal_time_s: float = 0.0
     nonfinite: int = 0
     uniform_share: float = math.nan
+    #: why the run ended: ``budget`` (reached), ``time_limit`` (ran out), or ``planner`` (it ended on
+    #: its own before either: MPNet once its neural planner has a path)
     stop_reason: str = "budget"
     path: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     curve: list[dict] = field(default_factory=list)

@@ -271,7 +271,6 @@ def comparisons(rows: list[dict]) -> list[dict[str, Any]]:
 STOP_WHY = {
     "time_limit": "hit the time limit",
     "planner": "ended on their own, e.g. MPNet once its neural planner has a path",
-    "budget": "reached the budget",
     "unrecorded": "ended for a reason the run did not record",
 }
 
@@ -374,7 +373,9 @@ def render_table(rows: list[dict], settings: dict[str, Any] | None = None) -> st
                 ]
             )
             if st["short"]:
-                why = ", ".join(f"{n} {STOP_WHY[r]}" for r, n in sorted(st["stops"].items()))
+                why = ", ".join(
+                    f"{n} {STOP_WHY.get(r, STOP_WHY['unrecorded'])}" for r, n in sorted(st["stops"].items())
+                )
                 notes.append(
                     f"`{s}` {p}: {st['short']} of {st['runs']} runs stopped before the node budget "
                     f"({why}); their samples count only up to there."

@@ -100,6 +100,16 @@ class PointNetEncoder(nn.Module):
         return self.head(self.point_mlp(cloud).amax(dim=-2))
 
 
+def cloud_cells(cloud: Tensor, grid: int) -> Tensor:
+    """Flat cell index (axis 0 slowest) of every point of ``(B, P, d)`` clouds in ``[-1, 1]`` on a
+    ``grid`` cells-per-axis grid; points on or beyond the border go to the border cells."""
+    idx = ((cloud + 1.0) * (0.5 * grid)).long().clamp_(0, grid - 1)
+    flat = idx[..., 0]
+    for k in range(1, cloud.shape[-1]):
+        flat = flat * grid + idx[..., k]
+    return flat
+
+
 class GridEncoder(nn.Module):
     """Occupancy-grid encoder of ω: the cloud rasterised onto ``grid`` cells per axis, then a
     small CNN (2-D maps) or 3-D CNN (6-D worlds) and a linear head.
@@ -129,12 +139,8 @@ class GridEncoder(nn.Module):
     def rasterise(self, cloud: Tensor) -> Tensor:
         """``(B, P, d)`` clouds in ``[-1, 1]`` -> ``(B, 1, G, ..)`` 0/1 occupancy."""
         g, d = self.grid, self.workspace_dim
-        idx = ((cloud + 1.0) * (0.5 * g)).long().clamp_(0, g - 1)
-        flat = idx[..., 0]
-        for k in range(1, d):
-            flat = flat * g + idx[..., k]
         occ = torch.zeros(cloud.shape[0], g**d, dtype=cloud.dtype, device=cloud.device)
-        occ.scatter_(1, flat, 1.0)
+        occ.scatter_(1, cloud_cells(cloud, g), 1.0)
         # axis 0 of the cloud is x: put it last so that images are (y, x) like the maps
         return occ.view(cloud.shape[0], 1, *([g] * d)).transpose(2, 1 + d) if d == 2 else occ.view(-1, 1, g, g, g)
 
@@ -176,10 +182,13 @@ class ConditionEncoder(nn.Module):
         parts = [cloud_code, self.embed(start) * mi, self.embed(goal) * mg, mi, mg]
         return torch.cat(parts, dim=-1)
 
-    def query(self, scenario: object, start: object, goal: object, condition: str, dof: int) -> Tensor:
-        """The context of one planning query (``condition`` says which of start/goal are used)."""
+    def query(
+        self, scenario: object, start: object, goal: object, condition: str, dof: int, cloud: Tensor | None = None
+    ) -> Tensor:
+        """The context of one planning query (``condition`` says which of start/goal are used);
+        ``cloud``: the scenario's normalised cloud when the caller already has it."""
         use_i, use_g = check_condition(condition)
         s = query_config(start, dof, use_i, "start")
         g = query_config(goal, dof, use_g, "goal")
-        code = self.cloud(torch.from_numpy(scenario_cloud(scenario)))
+        code = self.cloud(torch.from_numpy(scenario_cloud(scenario)) if cloud is None else cloud)
         return self(code, s, g, torch.tensor(float(use_i)), torch.tensor(float(use_g)))

@@ -263,15 +263,12 @@ class FlowModel(PlannerModel):
         ctx = self.encoder.features
         lin_idx = torch.as_tensor(np.nonzero(~cont)[0], dtype=torch.long)
         circ_idx = torch.as_tensor(np.nonzero(cont)[0], dtype=torch.long)
-        bounds = UnconditionalTransform(
-            BoundsTransform,
-            torch.as_tensor(low, dtype=torch.float32),
-            torch.as_tensor(high - low, dtype=torch.float32),
-            lin_idx,
-            circ_idx,
-            eps=float(hp["eps"]),
-            buffer=True,
-        )
+
+        def bounds(lo: Tensor, span: Tensor) -> UnconditionalTransform:
+            return UnconditionalTransform(
+                BoundsTransform, lo, span, lin_idx, circ_idx, eps=float(hp["eps"]), buffer=True
+            )
+
         blocks = []
         for dims, kind in block_layout(self.n_lin, self.n_circ, int(hp["blocks"]), int(hp["layout_seed"])):
             mask = torch.ones(dof, dtype=torch.bool)
@@ -312,18 +309,11 @@ class FlowModel(PlannerModel):
                 bool(hp.get("local_context", False)),
                 int(hp.get("local_steps", 0)),
             )
-            logit = UnconditionalTransform(
-                BoundsTransform,
-                torch.full((dof,), -1.0),
-                torch.full((dof,), 2.0),
-                lin_idx,
-                circ_idx,
-                eps=float(hp["eps"]),
-                buffer=True,
-            )
-            self.flow = Flow([unit, column, logit, *blocks], base)
+            data_side = [unit, column, bounds(torch.full((dof,), -1.0), torch.full((dof,), 2.0))]
         else:
-            self.flow = Flow([bounds, *blocks], base)
+            lo, span = (torch.as_tensor(v, dtype=torch.float32) for v in (low, high - low))
+            data_side = [bounds(lo, span)]
+        self.flow = Flow([*data_side, *blocks], base)
 
     @property
     def blocks(self) -> list[ConditionalCoupling | ColumnCoupling]:
@@ -372,9 +362,9 @@ class FlowModel(PlannerModel):
     # -------------------------------------------------------------- sampling
     def query_context(self, scenario: Any, start: Any, goal: Any, condition: str) -> Tensor:
         """The context of one planning query (1-D), with the density grid when ``local``."""
-        context = self.encoder.query(scenario, start, goal, condition, self.dof)
+        cloud = torch.from_numpy(scenario_cloud(scenario))
+        context = self.encoder.query(scenario, start, goal, condition, self.dof, cloud=cloud)
         if self.local:
-            cloud = torch.from_numpy(scenario_cloud(scenario))
             context = torch.cat([context, self.column.density(cloud).flatten()])
         return context
 

@@ -14,15 +14,18 @@ sample lies:
   unit box (after an affine map of the joint limits onto ``[-1, 1]``, before the logit):
   it transforms y given x by a monotonic rational-quadratic spline on ``[-1, 1]`` (zuko's
   :class:`~zuko.transforms.MonotonicRQSTransform`, ``bins`` knots) whose parameters come from
-  the density *column* of ω at x (plus the column's centre and the query context). Its
+  the density *column* of ω at x and the column's centre (and, with ``use_context``, the
+  query context). Its
   log-Jacobian is small where the column is occupied, which is how the flow learns to move
   mass off obstacles. Because x passes through unchanged, sampling knows the column before
   it inverts the spline.
 
 The spline depends on x only through the column (its knots linearly interpolated between
 column centres: a convex combination of monotone knot sequences is again a spline on
-``[-1, 1]``), so for one query the knots are a ``(grid, 3, bins + 1)`` table computed once
-(:meth:`ColumnCoupling.forward` with a 1-D context); a draw is two table rows and a lerp.
+``[-1, 1]``), so for one query the knots are a table computed once
+(:meth:`ColumnCoupling.forward` with a 1-D context): ``(grid, 3, bins + 1)`` and a draw is two
+rows and a lerp, or with ``steps`` (the weight rounded to multiples of 1/steps, in training too)
+``(grid·(steps + 1), 3, bins + 1)`` and a draw is one row.
 Training computes the same function row by row (a 2-D context). Both paths are tested to agree.
 """
 
@@ -38,6 +41,7 @@ from zuko.lazy import LazyTransform
 from zuko.transforms import DependentTransform
 
 from pfdata.errors import PFError
+from pfmodels.condition import cloud_cells
 from pfmodels.transforms import FastCouplingTransform, KnotRQSTransform, rqs_knots
 
 
@@ -71,8 +75,7 @@ class CloudDensity(nn.Module):
             raise PFError(f"local column features need a 2-D obstacle cloud, got {d}-D")
         g = self.grid
         flat = cloud.reshape(-1, p, 2)
-        idx = ((flat + 1.0) * (0.5 * g)).long().clamp_(0, g - 1)
-        cells = idx[..., 0] * g + idx[..., 1]
+        cells = cloud_cells(flat, g)
         hist = torch.zeros(flat.shape[0], g * g, dtype=cloud.dtype, device=cloud.device)
         hist.scatter_add_(1, cells, torch.ones_like(cells, dtype=cloud.dtype))
         dens = nn.functional.conv2d(hist.view(-1, 1, g, g), self.kernel.to(cloud.dtype), padding=self.pad)
